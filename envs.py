@@ -1,0 +1,169 @@
+"""Environments for the SARC experiments behind one function, `make_env(env_id, seed)`.
+
+Three families, all returned as a `gymnasium.Env` with a flat float32 observation vector and a
+float32 `Box` action space:
+
+* DeepMind Control Suite tasks, named `domain-task` (`walker-walk`, `ball_in_cup-catch`, ...:
+  every task in `dm_control.suite.ALL_TASKS`). They go through shimmy's maintained adapter
+  (`DmControlCompatibilityV0`), which seeds the task's random state on `reset(seed=...)` and maps
+  dm_env's last step to `truncated=True` (discount > 0, the 1000-step time limit) or
+  `terminated=True` (discount 0). The observation dict is flattened by concatenating its entries
+  in the order of the adapter's Dict space, i.e. alphabetical by key (walker: height,
+  orientations, velocity).
+* PyBullet tasks by gymnasium id (`AntBulletEnv-v0`, `HopperBulletEnv-v0`, ...), registered by
+  the pybullet-envs-gymnasium package, terminations kept.
+* Any other registered gymnasium id with a Box action space (`Pendulum-v1`, ...).
+
+`python envs.py` lists the known names; `python envs.py walker-walk` runs one random episode.
+"""
+import contextlib
+import ctypes
+import ctypes.util
+import difflib
+import os
+import sys
+
+# dm_control picks an OpenGL backend when it is imported; without a display the default (GLFW)
+# prints X11 warnings. Training never renders, so use EGL where it exists, else no renderer.
+# A user's own MUJOCO_GL wins.
+os.environ.setdefault("MUJOCO_GL", "egl" if ctypes.util.find_library("EGL") else "disable")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+FAMILIES = ("DeepMind Control Suite 'domain-task' (e.g. walker-walk)",
+            "PyBullet gymnasium ids (e.g. HopperBulletEnv-v0)",
+            "other registered gymnasium ids with a Box action space (e.g. Pendulum-v1)")
+
+
+class UnknownEnvError(ValueError):
+    """Raised for an id no family knows, or for an env this code cannot train on."""
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Send C-level prints (PyBullet's build banner and 'argv[0]=') to /dev/null.
+
+    They are written by printf straight to file descriptor 1, so redirecting sys.stdout is not
+    enough; the descriptor itself is swapped for the duration of the block."""
+    sys.stdout.flush()
+    libc = ctypes.CDLL(None)
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        libc.fflush(None)  # C stdio buffers a pipe's output: flush it while it still goes nowhere
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _register_pybullet():
+    with _quiet_stdout():
+        import pybullet_envs_gymnasium  # noqa: F401  (registers the *BulletEnv-v0 ids)
+
+
+def dmc_tasks():
+    """All DeepMind Control Suite tasks as 'domain-task' names."""
+    from dm_control import suite
+    return [f"{domain}-{task}" for domain, task in suite.ALL_TASKS]
+
+
+def pybullet_tasks():
+    _register_pybullet()
+    return sorted(k for k in gym.registry if "Bullet" in k and "/" not in k)
+
+
+def known_names():
+    """Every id make_env accepts by name (the gymnasium registry includes its own ids)."""
+    _register_pybullet()
+    gym_ids = [k for k in gym.registry if not k.startswith("dm_control/")]
+    return dmc_tasks() + sorted(gym_ids)
+
+
+class _Float32Action(gym.ActionWrapper):
+    """Expose a float32 action Box; hand the env actions in its own dtype."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        space = env.action_space
+        self._dtype = space.dtype
+        self.action_space = gym.spaces.Box(space.low.astype(np.float32),
+                                           space.high.astype(np.float32), dtype=np.float32)
+
+    def action(self, action):
+        return np.asarray(action, dtype=self._dtype)
+
+
+def _unknown(env_id):
+    names = known_names()
+    close = difflib.get_close_matches(env_id, names, n=5, cutoff=0.5)
+    hint = f" Closest names: {', '.join(close)}." if close else ""
+    return UnknownEnvError(f"unknown environment {env_id!r}.{hint} Accepted: {'; '.join(FAMILIES)}."
+                           " `python envs.py` lists every name.")
+
+
+def make_env(env_id, seed=None):
+    """Create `env_id` with float32 flat observations and a float32 action Box, seeded with `seed`.
+
+    The env is reset once with `seed` (this also seeds its action space), so the next
+    `reset()` without a seed continues that seeded stream; `reset(seed=s)` is reproducible."""
+    if "Bullet" in env_id:
+        _register_pybullet()
+    if env_id in gym.registry:
+        with _quiet_stdout():
+            env = gym.make(env_id)
+    elif env_id in dmc_tasks():
+        from dm_control import suite
+        from shimmy.dm_control_compatibility import DmControlCompatibilityV0
+        domain, task = env_id.split("-", 1)
+        env = gym.wrappers.FlattenObservation(DmControlCompatibilityV0(suite.load(domain, task)))
+    else:
+        raise _unknown(env_id)
+    if not isinstance(env.action_space, gym.spaces.Box):
+        env.close()
+        raise UnknownEnvError(f"{env_id!r} has a {type(env.action_space).__name__} action space; "
+                              "SARC, SAC, TD3 and DDPG need continuous (Box) actions.")
+    if not isinstance(env.observation_space, gym.spaces.Box) or len(env.observation_space.shape) != 1:
+        env = gym.wrappers.FlattenObservation(env)
+    if env.observation_space.dtype != np.float32:
+        space = env.observation_space
+        env = gym.wrappers.TransformObservation(
+            env, lambda obs: obs.astype(np.float32),
+            gym.spaces.Box(space.low.astype(np.float32), space.high.astype(np.float32)))
+    if env.action_space.dtype != np.float32:
+        env = _Float32Action(env)
+    with _quiet_stdout():  # PyBullet connects to its physics server on the first reset
+        env.reset(seed=seed)
+    env.action_space.seed(seed)
+    return env
+
+
+def _demo(env_id):
+    env = make_env(env_id, seed=0)
+    env.reset(seed=0)
+    ep_ret, ep_len, terminated, truncated = 0.0, 0, False, False
+    while not (terminated or truncated):
+        _, r, terminated, truncated, _ = env.step(env.action_space.sample())
+        ep_ret += float(r)
+        ep_len += 1
+    print(f"{env_id}: obs {env.observation_space.shape} {env.observation_space.dtype}, "
+          f"action {env.action_space.shape} in [{env.action_space.low.min():g}, "
+          f"{env.action_space.high.max():g}]")
+    print(f"random episode: length {ep_len}, return {ep_ret:.2f}, "
+          f"{'terminated' if terminated else 'truncated'}")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1:
+        try:
+            _demo(sys.argv[1])
+        except UnknownEnvError as e:
+            sys.exit(f"error: {e}")
+    else:
+        print("DeepMind Control Suite:\n  " + " ".join(dmc_tasks()))
+        print("PyBullet:\n  " + " ".join(pybullet_tasks()))
+        print("Other gymnasium ids with Box actions also work (e.g. Pendulum-v1, HalfCheetah-v5).")
