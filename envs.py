@@ -142,6 +142,23 @@ def make_env(env_id, seed=None):
     return env
 
 
+def get_rng_state(env):
+    """The random state an env draws its next reset from (for exact checkpoints).
+
+    DeepMind Control tasks keep a numpy RandomState (shimmy exposes it as np_random); gymnasium
+    and PyBullet envs a numpy Generator."""
+    rng = env.unwrapped.np_random
+    return rng.get_state() if isinstance(rng, np.random.RandomState) else rng.bit_generator.state
+
+
+def set_rng_state(env, state):
+    rng = env.unwrapped.np_random
+    if isinstance(rng, np.random.RandomState):
+        rng.set_state(state)
+    else:
+        rng.bit_generator.state = state
+
+
 def _demo(env_id):
     env = make_env(env_id, seed=0)
     env.reset(seed=0)

@@ -1,0 +1,222 @@
+# shellcheck shell=bash
+# Shared by sweep.sh, slurm_sweep.sh and run_one.sh: the common options, the run list (which
+# runs a sweep is made of), the state of a run directory, and the end-of-sweep summary.
+#
+# A run list is a file with one run per line, fields separated by tabs:
+#     RUN_DIR  SCRIPT_PATH  ARG...
+# run_one.sh LIST INDEX executes line INDEX (0-based) of it; sweep.sh runs all lines with a
+# pool of workers, slurm_sweep.sh as one Slurm job array (one line per array task).
+
+SCRIPTS_LIB_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+# shellcheck source=scripts/presets.sh
+source "$SCRIPTS_LIB_DIR/presets.sh"
+
+# Where the algorithm scripts live (tests point this at stand-ins) and which python runs them.
+SCRIPTS_DIR=${SARC_SCRIPTS_DIR:-$(cd "$SCRIPTS_LIB_DIR/.." && pwd)}
+PYTHON=${PYTHON:-python}
+
+die() { echo "$(basename "$0"): error: $*" >&2; exit 2; }
+note() { echo "$(basename "$0"): $*" >&2; }
+
+# ---- common options ----------------------------------------------------------------------
+ALGOS="sarc sac td3 ddpg"; ALGOS_SET=0
+ENVS=""; SEEDS="0 1 2 3 4"; LOGDIR=runs; PRESET_NAMES=""; DRY_RUN=0
+EXTRA_ARGS=()
+
+COMMON_USAGE="Runs: every (algorithm, task, seed) combination, or a preset of the paper's experiments.
+  --algos \"A B ...\"   algorithm scripts (default: \"sarc sac td3 ddpg\"); with --preset, keeps the
+                      preset's variants whose script or exp name is listed
+  --envs \"E F ...\"    tasks (required without --preset; with --preset, replaces its tasks)
+  --seeds \"S ...\"     seeds (default: \"0 1 2 3 4\")
+  --logdir DIR        parent of the run directories (default: runs)
+  --preset \"P ...\"    one or more of: $PRESETS (see --list-presets)
+  --dry-run           print what would run, run nothing
+  --list-presets      describe the presets and exit
+  -- ARGS...          passed to every run, after the preset's flags (so they override them)
+A run is complete when its directory holds final_model.pt: it is skipped. One with a checkpoint
+is resumed (--resume). One without a checkpoint but with other files is moved aside to
+DIR.stale-TIMESTAMP (never deleted) and started afresh. Each run's output is appended to
+RUN_DIR/sweep.log. Environment: SARC_SCRIPTS_DIR (where sarc.py etc. are; default: the repo),
+PYTHON (default: python)."
+
+list_presets() {
+  local p
+  for p in $PRESETS; do printf '  %-10s %s\n' "$p" "$(preset_describe "$p")"; done
+}
+
+# parse_common_option "$@": handle one common option at the front of "$@". Sets COMMON_SHIFT to
+# the number of words used, or returns 1 if the option is not a common one.
+parse_common_option() {
+  local opt=$1 val=""
+  if [[ $opt == --*=* ]]; then val=${opt#*=}; opt=${opt%%=*}; COMMON_SHIFT=1
+  else val=${2-}; COMMON_SHIFT=2; fi
+  case $opt in
+    --algos|--envs|--seeds|--logdir|--preset)
+      if [[ $COMMON_SHIFT == 2 && $# -lt 2 ]]; then die "$opt needs a value"; fi ;;
+  esac
+  case $opt in
+    --algos)  ALGOS=$val; ALGOS_SET=1 ;;
+    --envs)   ENVS=$val ;;
+    --seeds)  SEEDS=$val ;;
+    --logdir) LOGDIR=$val ;;
+    --preset) PRESET_NAMES="$PRESET_NAMES $val" ;;
+    --dry-run) DRY_RUN=1; COMMON_SHIFT=1 ;;
+    --list-presets) list_presets; exit 0 ;;
+    --) shift; EXTRA_ARGS=("$@"); COMMON_SHIFT=$(( $# + 1 )) ;;
+    *) return 1 ;;
+  esac
+}
+
+# ---- the run list ------------------------------------------------------------------------
+# _select_variants: fill VARIANT_LINES with "ENVS|SCRIPT EXP_NAME [FLAGS...]", one per variant
+# (with the preset's shared flags), from --preset/--algos/--envs.
+_select_variants() {
+  local p envs line script exp
+  VARIANT_LINES=()
+  if [[ -z ${PRESET_NAMES// /} ]]; then
+    [[ -n ${ENVS// /} ]] || die "give --envs \"TASK ...\" or --preset NAME (one of: $PRESETS)"
+    for script in $ALGOS; do VARIANT_LINES+=("$ENVS|$script $script"); done
+    return 0
+  fi
+  for p in $PRESET_NAMES; do
+    preset_describe "$p" >/dev/null || die "unknown preset '$p' (one of: $PRESETS)"
+    envs=${ENVS:-$(preset_envs "$p")}
+    while read -r line; do
+      read -r script exp _ <<<"$line"
+      if (( ALGOS_SET )) && ! [[ " $ALGOS " == *" $script "* || " $ALGOS " == *" $exp "* ]]; then continue; fi
+      VARIANT_LINES+=("$envs|$line $PAPER_FLAGS")
+    done < <(preset_variants "$p")
+  done
+  (( ${#VARIANT_LINES[@]} )) || die "no variant of preset(s)${PRESET_NAMES} left after --algos '$ALGOS'"
+}
+
+# build_run_list FILE: write the run list (seed-major, so that every task's first seeds finish
+# first). Runs named twice (presets share runs) are kept once; two different commands for the
+# same run directory are an error.
+build_run_list() {
+  local out=$1 seed envs variant env script exp rundir entry line a n=0
+  local -a flags args
+  local -A seen=()
+  : >"$out"
+  for a in "${EXTRA_ARGS[@]}"; do
+    [[ -n $a && $a != *$'\t'* ]] || die "arguments after -- must be non-empty and hold no tab"
+  done
+  _select_variants
+  for seed in $SEEDS; do
+    [[ $seed =~ ^[0-9]+$ ]] || die "seed '$seed' is not a non-negative integer"
+    for line in "${VARIANT_LINES[@]}"; do
+      envs=${line%%|*}; variant=${line#*|}
+      read -r script exp _ <<<"$variant"
+      read -r -a flags <<<"$variant"; flags=("${flags[@]:2}")
+      [[ -f $SCRIPTS_DIR/$script.py ]] || die "no $SCRIPTS_DIR/$script.py (algorithm '$script'; set SARC_SCRIPTS_DIR?)"
+      for env in $envs; do
+        rundir="$LOGDIR/${env}__${exp}__s${seed}"
+        args=(--env "$env" --seed "$seed" --logdir "$LOGDIR" --exp-name "$exp" "${flags[@]}" "${EXTRA_ARGS[@]}")
+        entry=$(IFS=$'\t'; echo "$rundir"$'\t'"$SCRIPTS_DIR/$script.py"$'\t'"${args[*]}")
+        if [[ -n ${seen[$rundir]+x} ]]; then
+          [[ ${seen[$rundir]} == "$entry" ]] || die "$rundir is asked for with different flags by the presets given"
+          continue
+        fi
+        seen[$rundir]=$entry
+        echo "$entry" >>"$out"; n=$((n + 1))
+      done
+    done
+  done
+  (( n > 0 )) || die "the selection is empty"
+}
+
+# read_run LIST INDEX: sets RUN_DIR, RUN_SCRIPT and RUN_ARGS (array) from line INDEX of LIST.
+read_run() {
+  local line
+  line=$(sed -n "$(( $2 + 1 ))p" "$1")
+  [[ -n $line ]] || die "no run $2 in $1"
+  local -a f
+  IFS=$'\t' read -r -a f <<<"$line"
+  RUN_DIR=${f[0]}; RUN_SCRIPT=${f[1]}; RUN_ARGS=("${f[@]:2}")
+}
+
+# run_command: the command line of the run read by read_run, as an array CMD.
+run_command() { CMD=("$PYTHON" "$RUN_SCRIPT" "${RUN_ARGS[@]}"); }
+
+quote_cmd() { local s; s=$(printf '%q ' "$@"); echo "${s% }"; }
+
+# ---- the state of a run directory ----------------------------------------------------------
+# run_state DIR: complete (final_model.pt), resume (a checkpoint, no final model), stale (other
+# files, no checkpoint: the algorithm scripts refuse such a directory) or fresh.
+run_state() {
+  local d=$1
+  if [[ -e $d/final_model.pt ]]; then echo complete
+  elif [[ -e $d/checkpoint.pt || -e $d/checkpoint.prev.pt || -e $d/checkpoint.pt.new ]]; then echo resume
+  elif [[ -d $d && -n $(find "$d" -mindepth 1 -maxdepth 1 ! -name sweep.log -print -quit) ]]; then echo stale
+  else echo fresh; fi
+}
+
+# total_steps_of ARGS...: the last --total-steps value in ARGS, or empty.
+total_steps_of() {
+  local v="" prev=""
+  for a in "$@"; do
+    if [[ $prev == --total-steps ]]; then v=$a; fi
+    if [[ $a == --total-steps=* ]]; then v=${a#*=}; fi
+    prev=$a
+  done
+  echo "$v"
+}
+
+# dry_run LIST [SPS]: print each pending run's command (complete runs as comments) and a count;
+# with SPS (env steps per second of one run), the CPU-hours the pending runs need.
+dry_run() {
+  local list=$1 sps=${2-} n i state pending=0 complete=0 steps unknown=0 total=0
+  n=$(wc -l <"$list")
+  for (( i = 0; i < n; i++ )); do
+    read_run "$list" "$i"; run_command
+    state=$(run_state "$RUN_DIR")
+    case $state in
+      complete) echo "# complete, skipped: $RUN_DIR"; complete=$((complete + 1)); continue ;;
+      resume) CMD+=(--resume) ;;
+      stale) echo "# would move aside (no checkpoint): $RUN_DIR" ;;
+    esac
+    quote_cmd "${CMD[@]}"
+    pending=$((pending + 1))
+    steps=$(total_steps_of "${RUN_ARGS[@]}")
+    if [[ -n $steps ]]; then total=$((total + steps)); else unknown=$((unknown + 1)); fi
+  done
+  note "$n runs: $pending to run, $complete complete"
+  if [[ -n $sps ]]; then
+    local hours
+    hours=$(awk -v s="$total" -v r="$sps" 'BEGIN { printf "%.1f", s / r / 3600 }')
+    note "pending: $total env steps = $hours CPU-hours (one run per core) at $sps steps/s per run$( ((unknown)) && echo "; $unknown runs use the script's default --total-steps, not counted")"
+  fi
+}
+
+# ---- status files and the summary ----------------------------------------------------------
+# run_one.sh writes STATUS_DIR/INDEX: "STATUS<tab>EXIT_CODE<tab>SECONDS<tab>RUN_DIR<tab>COMMAND",
+# STATUS one of done, skipped, failed, interrupted.
+
+# summarize LIST STATUS_DIR: print the summary; set SUMMARY_RC to 1 if any run failed (or left no
+# status), else 75 if any was interrupted, else 0.
+summarize() {
+  local list=$1 dir=$2 n i status rc secs rundir cmd
+  local done=0 skipped=0 failed=0 interrupted=0 notrun=0
+  local -a failed_lines=() interrupted_lines=()
+  n=$(wc -l <"$list")
+  for (( i = 0; i < n; i++ )); do
+    if [[ ! -s $dir/$i ]]; then
+      read_run "$list" "$i"; run_command
+      if (( ${SWEEP_STOPPED:-0} )); then notrun=$((notrun + 1))
+      else failed=$((failed + 1)); failed_lines+=("  [no status: the run's worker died] $(quote_cmd "${CMD[@]}")"); fi
+      continue
+    fi
+    IFS=$'\t' read -r status rc secs rundir cmd <"$dir/$i"
+    case $status in
+      done) done=$((done + 1)) ;;
+      skipped) skipped=$((skipped + 1)) ;;
+      interrupted) interrupted=$((interrupted + 1)); interrupted_lines+=("  $rundir (checkpoint written; the next sweep resumes it)") ;;
+      *) failed=$((failed + 1))
+         failed_lines+=("  [exit $rc] $cmd" "      log: $rundir/sweep.log: $(tail -n 1 "$rundir/sweep.log" 2>/dev/null | cut -c1-200)") ;;
+    esac
+  done
+  echo "== sweep summary: $n runs: $done done, $skipped skipped (complete), $failed failed, $interrupted interrupted$( ((notrun)) && echo ", $notrun not started")"
+  if (( failed )); then echo "failed runs:"; printf '%s\n' "${failed_lines[@]}"; fi
+  if (( interrupted )); then echo "interrupted runs:"; printf '%s\n' "${interrupted_lines[@]}"; fi
+  if (( failed )); then SUMMARY_RC=1; elif (( interrupted || notrun )); then SUMMARY_RC=75; else SUMMARY_RC=0; fi
+}
