@@ -1,4 +1,5 @@
 # shellcheck shell=bash
+# shellcheck disable=SC2034  # the variables set here are used by the scripts that source this
 # Shared by sweep.sh, slurm_sweep.sh and run_one.sh: the common options, the run list (which
 # runs a sweep is made of), the state of a run directory, and the end-of-sweep summary.
 #
@@ -192,8 +193,9 @@ dry_run() {
 # run_one.sh writes STATUS_DIR/INDEX: "STATUS<tab>EXIT_CODE<tab>SECONDS<tab>RUN_DIR<tab>COMMAND",
 # STATUS one of done, skipped, failed, interrupted.
 
-# summarize LIST STATUS_DIR: print the summary; set SUMMARY_RC to 1 if any run failed (or left no
-# status), else 75 if any was interrupted, else 0.
+# summarize LIST STATUS_DIR: print the summary; set SUMMARY_RC to 1 if any run failed, else 75 if
+# any was interrupted or has no status yet, else 0. A run without a status line counts as failed
+# (its worker died) unless SUMMARY_MISSING_OK=1 (then as SUMMARY_MISSING_LABEL: "not started").
 summarize() {
   local list=$1 dir=$2 n i status rc secs rundir cmd
   local done=0 skipped=0 failed=0 interrupted=0 notrun=0
@@ -202,7 +204,7 @@ summarize() {
   for (( i = 0; i < n; i++ )); do
     if [[ ! -s $dir/$i ]]; then
       read_run "$list" "$i"; run_command
-      if (( ${SWEEP_STOPPED:-0} )); then notrun=$((notrun + 1))
+      if (( ${SUMMARY_MISSING_OK:-0} )); then notrun=$((notrun + 1))
       else failed=$((failed + 1)); failed_lines+=("  [no status: the run's worker died] $(quote_cmd "${CMD[@]}")"); fi
       continue
     fi
@@ -212,10 +214,10 @@ summarize() {
       skipped) skipped=$((skipped + 1)) ;;
       interrupted) interrupted=$((interrupted + 1)); interrupted_lines+=("  $rundir (checkpoint written; the next sweep resumes it)") ;;
       *) failed=$((failed + 1))
-         failed_lines+=("  [exit $rc] $cmd" "      log: $rundir/sweep.log: $(tail -n 1 "$rundir/sweep.log" 2>/dev/null | cut -c1-200)") ;;
+         failed_lines+=("  [exit $rc] $cmd" "      log: $rundir/sweep.log: $(grep -v '^=== ' "$rundir/sweep.log" 2>/dev/null | tail -n 1 | cut -c1-200)") ;;
     esac
   done
-  echo "== sweep summary: $n runs: $done done, $skipped skipped (complete), $failed failed, $interrupted interrupted$( ((notrun)) && echo ", $notrun not started")"
+  echo "== sweep summary: $n runs: $done done, $skipped skipped (complete), $failed failed, $interrupted interrupted$( ((notrun)) && echo ", $notrun ${SUMMARY_MISSING_LABEL:-not started}")"
   if (( failed )); then echo "failed runs:"; printf '%s\n' "${failed_lines[@]}"; fi
   if (( interrupted )); then echo "interrupted runs:"; printf '%s\n' "${interrupted_lines[@]}"; fi
   if (( failed )); then SUMMARY_RC=1; elif (( interrupted || notrun )); then SUMMARY_RC=75; else SUMMARY_RC=0; fi

@@ -1,4 +1,5 @@
 # shellcheck shell=bash
+# shellcheck disable=SC2034  # the variables set here are used by the scripts that source this
 # The paper's experiments (DESIGN.md section 6) as sweep presets. Sourced by scripts/lib.sh.
 #
 # A preset is a task list and a list of variants. A variant is one line

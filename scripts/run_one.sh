@@ -5,7 +5,8 @@
 # complete run (final_model.pt), resumes one with a checkpoint (--resume), moves a directory
 # without a checkpoint aside to DIR.stale-TIMESTAMP and starts afresh. The run's output is
 # appended to RUN_DIR/sweep.log. SIGTERM/SIGINT are passed on to the run, which writes a
-# checkpoint and exits 75 ("interrupted"). A lock (LOGDIR/.sweep-locks/NAME.lock, flock) keeps
+# checkpoint and exits 75 ("interrupted"); SIGUSR1 too, and then, inside a Slurm job, the job is
+# requeued (scontrol requeue) so that it resumes from that checkpoint. A lock (LOGDIR/.sweep-locks/NAME.lock, flock) keeps
 # two sweeps from running the same run at once.
 #
 # Environment: PYTHON, SARC_SWEEP_STATUS_DIR (where to write the status line for the summary),
@@ -62,20 +63,35 @@ LOG="$RUN_DIR/sweep.log"
   echo "=== $(quote_cmd "${CMD[@]}")"
 } >>"$LOG"
 
-"${CMD[@]}" >>"$LOG" 2>&1 </dev/null &  # inherits the lock: held while the run lives
-PID=$!
-TRAPPED=0
-trap 'TRAPPED=1; kill -TERM "$PID" 2>/dev/null || true' TERM INT
-while :; do
-  TRAPPED=0
-  RC=0; wait "$PID" || RC=$?
-  # wait returns >128 when a trapped signal interrupts it: the run may still be checkpointing
-  (( TRAPPED && RC > 128 )) || break
-done
-trap - TERM INT
+# SIGTERM/SIGINT: pass SIGTERM on (the run checkpoints and exits 75). SIGUSR1 (sent by Slurm
+# before the time limit, see slurm_sweep.sh): the same, then requeue this array task.
+PID="" TRAPPED=0 STOP=0 REQUEUE=0
+# shellcheck disable=SC2317  # called by the traps
+on_signal() { TRAPPED=1 STOP=1; [[ -z $PID ]] || kill -TERM "$PID" 2>/dev/null || true; }
+trap on_signal TERM INT
+trap 'REQUEUE=1; on_signal' USR1
+RC=75
+if (( ! STOP )); then
+  "${CMD[@]}" >>"$LOG" 2>&1 </dev/null &  # inherits the lock: held while the run lives
+  PID=$!
+  (( ! STOP )) || kill -TERM "$PID" 2>/dev/null || true
+  while :; do
+    TRAPPED=0
+    RC=0; wait "$PID" || RC=$?
+    # wait returns >128 when a trapped signal interrupts it: the run may still be checkpointing
+    (( TRAPPED && RC > 128 )) || break
+  done
+fi
+trap - TERM INT USR1
 echo "=== exit $RC after $(( SECONDS - START ))s" >>"$LOG"
 
-if (( RC == 0 )) && [[ -e $RUN_DIR/final_model.pt ]]; then report done 0
-elif (( RC == 75 )); then report interrupted 75
+if (( RC == 0 )) && [[ -e $RUN_DIR/final_model.pt ]]; then report "done" 0
+elif (( RC == 75 )); then
+  report interrupted 75
+  if (( REQUEUE )) && [[ -n ${SLURM_JOB_ID:-} ]]; then
+    TASK=${SLURM_ARRAY_JOB_ID:+${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}}
+    echo "$NAME: time limit near, checkpoint written: requeueing ${TASK:-$SLURM_JOB_ID}" | tee -a "$LOG"
+    scontrol requeue "${TASK:-$SLURM_JOB_ID}"
+  fi
 else report failed "$RC"; fi
 exit "$RC"

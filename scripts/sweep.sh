@@ -50,14 +50,16 @@ N=$(wc -l <"$LIST")
 mkdir -p "$LOGDIR" "$WORK/status"
 export SARC_SWEEP_STATUS_DIR=$WORK/status PYTHON
 THREADS=$(( $(ncores) / JOBS )); (( THREADS >= 1 )) || THREADS=1
-export OMP_NUM_THREADS=${OMP_NUM_THREADS:-$THREADS} MKL_NUM_THREADS=${MKL_NUM_THREADS:-${OMP_NUM_THREADS:-$THREADS}}
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-$THREADS}
+export MKL_NUM_THREADS=${MKL_NUM_THREADS:-$OMP_NUM_THREADS}
 echo "== sweep: $N runs in $LOGDIR, $JOBS at a time, OMP_NUM_THREADS=$OMP_NUM_THREADS; each run logs to RUN_DIR/sweep.log"
 
 # On SIGTERM/SIGINT: start nothing more, pass SIGTERM to the running runs (each writes a
 # checkpoint and exits 75), wait for them, then summarise.
-SWEEP_STOPPED=0
+SWEEP_STOPPED=0 SUMMARY_MISSING_OK=0
+# shellcheck disable=SC2317  # called by the trap
 stop() {
-  SWEEP_STOPPED=1
+  SWEEP_STOPPED=1 SUMMARY_MISSING_OK=1
   local pid
   for pid in $(jobs -rp); do kill -TERM "$pid" 2>/dev/null || true; done
 }

@@ -1,0 +1,42 @@
+"""Shared test helpers: run an algorithm script as a user would, and read what it wrote."""
+import csv
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# Two tiny epochs: random actions for 100 steps, then updates in blocks of 50.
+TINY = ["--total-steps", "400", "--steps-per-epoch", "200", "--start-steps", "100", "--update-after", "100",
+        "--update-every", "50", "--eval-episodes", "1", "--max-ep-len", "100", "--batch-size", "32"]
+WALL_CLOCK = ("SPS", "time")
+
+
+def script_cmd(script, logdir, *args):
+    return [sys.executable, os.path.join(ROOT, script), "--logdir", str(logdir), *args]
+
+
+def run_script(script, logdir, *args, timeout=300, check=True):
+    """Run `python script --logdir logdir args...`; return the CompletedProcess."""
+    p = subprocess.run(script_cmd(script, logdir, *args), cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    if check and p.returncode != 0:
+        raise AssertionError(f"{script} exited {p.returncode}:\n{p.stdout}\n{p.stderr}")
+    return p
+
+
+def run_dir(logdir, env, exp_name, seed=0):
+    return os.path.join(str(logdir), f"{env}__{exp_name}__s{seed}")
+
+
+def read_progress(path, drop=WALL_CLOCK):
+    """progress.csv rows as dicts of floats, without the wall-clock columns."""
+    with open(os.path.join(path, "progress.csv"), newline="") as f:
+        return [{k: float(v) for k, v in row.items() if k not in drop} for row in csv.DictReader(f)]
+
+
+def tensorboard_scalars(path):
+    """{tag: [(step, value), ...]} from the run directory's TensorBoard events."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    acc = EventAccumulator(path, size_guidance={"scalars": 0})
+    acc.Reload()
+    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}

@@ -1,0 +1,262 @@
+"""sac.py and sarc.py: the retrospective term, the previous critic, the schedule, outputs."""
+import copy
+import math
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+import sac
+import sarc
+from helpers import TINY, read_progress, run_dir, run_script, tensorboard_scalars
+
+OBS, ACT, B = 5, 2, 8
+
+
+@pytest.fixture(autouse=True)
+def keep_signal_handlers():
+    """train() installs SIGTERM/SIGINT handlers; give pytest its own back."""
+    saved = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    yield
+    for s, h in saved.items():
+        signal.signal(s, h)
+
+
+def make_agent(module, *flags, seed=0):
+    torch.manual_seed(seed)
+    args = module.parse_args(["--batch-size", str(B), *flags])
+    return module.Agent(OBS, ACT, -np.ones(ACT), np.ones(ACT), args, torch.device("cpu"))
+
+
+def random_batch(seed):
+    g = torch.Generator().manual_seed(seed)
+    o, a, o2 = torch.randn(B, OBS, generator=g), torch.rand(B, ACT, generator=g) * 2 - 1, torch.randn(B, OBS, generator=g)
+    r, d = torch.randn(B, generator=g), (torch.rand(B, generator=g) < 0.2).float()
+    return o, a, r, o2, d
+
+
+# --- the retrospective term ------------------------------------------------------------------
+@pytest.mark.parametrize("kappa", [0.0, 1.0, 2.0])
+def test_retrospective_term_hand_computed(kappa):
+    q = torch.tensor([[1.0, -2.0, 0.5], [0.0, 3.0, -1.0]])
+    q_prev = torch.tensor([[0.5, -2.0, 1.5], [0.0, 1.0, -1.5]])
+    y = torch.tensor([2.0, -1.0, 0.0])
+    loss, gap = sarc.retrospective_loss(q, q_prev, y, kappa, 1.0)
+    # critic 1: mean|q-y| = (1+1+0.5)/3, mean|q-q_prev| = (0.5+0+1)/3, mean|y-q_prev| = (1.5+1+1.5)/3
+    # critic 2: mean|q-y| = (2+4+1)/3,   mean|q-q_prev| = (0+2+0.5)/3, mean|y-q_prev| = (2+2+1.5)/3
+    c1 = (kappa + 1) * 2.5 / 3 - kappa * 1.5 / 3 + kappa * 4.0 / 3
+    c2 = (kappa + 1) * 7.0 / 3 - kappa * 2.5 / 3 + kappa * 5.5 / 3
+    assert loss.item() == pytest.approx(c1 + c2, rel=1e-6)
+    torch.testing.assert_close(gap, (q - q_prev).abs())
+
+
+@pytest.mark.parametrize("kink", [0.0, 1.0, 0.5])
+def test_kink_grad_is_derivative_at_zero_gap(kink):
+    q = torch.tensor([[1.0, -2.0, 0.5, 4.0]], requires_grad=True)
+    y = torch.tensor([2.0, -3.0, 0.5, 1.0])
+    loss, _ = sarc.retrospective_loss(q, q.detach(), y, 2.0, kink)
+    loss.backward()
+    # d/dq of 3 mean|q-y| - 2 mean|q-q_prev| with |.|' = kink at the kink, sign(0) = 0 for |q-y|
+    expected = (3 * torch.sign(q.detach() - y) - 2 * kink) / 4
+    torch.testing.assert_close(q.grad, expected)
+
+
+def test_prev_update_every_1_previous_critic_equals_critic_at_every_loss():
+    agent = make_agent(sarc)
+    for step in range(6):
+        o, a, *_ = batch = random_batch(step)
+        assert torch.equal(agent.qf_prev(o, a), agent.qf(o, a))
+        agent.update(batch, step)
+    assert agent.logs["losses/retro_gap"][-1].item() == 0.0
+
+
+def critic_grads_and_reference(kink, kappa=2.0):
+    """SARC's critic gradient from Agent.update vs the hand-derived one from a fresh copy."""
+    agent = make_agent(sarc, "--kink-grad", str(kink), "--kappa", str(kappa))
+    ref_actor, ref_qf, ref_targ = (copy.deepcopy(m) for m in (agent.actor, agent.qf, agent.qf_targ))
+    o, a, r, o2, d = batch = random_batch(42)
+    torch.manual_seed(7)
+    agent.update(batch, 0)
+    got = [p.grad.clone() for p in agent.qf.parameters()]
+    torch.manual_seed(7)  # same policy noise for the target action
+    with torch.no_grad():
+        a2, logp = ref_actor(o2)
+        y = r + 0.99 * (1 - d) * (ref_targ(o2, a2).min(0).values - 0.2 * logp)
+    q = ref_qf(o, a)
+    base = ((q - y) ** 2).mean(1).sum() + (kappa + 1) * (q - y).abs().mean(1).sum()
+    logged = (2 * kappa + 1) * (q - y).abs().mean(1).sum().item()  # q_prev == q, so |y - q_prev| = |q - y|
+    return agent, got, ref_qf, base, q, logged
+
+
+def test_kink_grad_0_gradient_is_mse_plus_l1():
+    agent, got, ref_qf, base, _, logged = critic_grads_and_reference(0.0)
+    want = torch.autograd.grad(base, list(ref_qf.parameters()))
+    for g, w in zip(got, want):
+        torch.testing.assert_close(g, w, rtol=1e-5, atol=1e-6)
+    assert agent.logs["losses/retro_loss"][-1].item() == pytest.approx(logged, rel=1e-5)
+
+
+def test_kink_grad_1_gradient_adds_minus_kappa_over_b_per_prediction():
+    agent, got, ref_qf, base, q, logged = critic_grads_and_reference(1.0)
+    # the extra term's gradient is -kappa/B on every prediction of both critics
+    want = torch.autograd.grad(base - 2.0 * q.sum() / B, list(ref_qf.parameters()), retain_graph=True)
+    for g, w in zip(got, want):
+        torch.testing.assert_close(g, w, rtol=1e-5, atol=1e-6)
+    plain = torch.autograd.grad(base, list(ref_qf.parameters()))
+    assert not all(torch.allclose(g, p) for g, p in zip(got, plain))  # the kink really matters
+    assert agent.logs["losses/retro_loss"][-1].item() == pytest.approx(logged, rel=1e-5)
+
+
+def test_prev_update_every_5_lags():
+    agent = make_agent(sarc, "--prev-update-every", "5")
+    snapshots = [[p.detach().clone() for p in agent.qf.parameters()]]  # the initial critic
+    for n in range(1, 13):
+        agent.update(random_batch(n), n)
+        snapshots.append([p.detach().clone() for p in agent.qf.parameters()])
+        last = 5 * (n // 5)
+        for prev, snap in zip(agent.qf_prev.parameters(), snapshots[last]):
+            assert torch.equal(prev, snap), (n, last)
+    assert agent.logs["losses/retro_gap"][-1].item() > 0  # genuinely lagged
+
+
+def test_sarc_with_kappa_0_is_sac():
+    """kappa 0 leaves (kappa+1) mean|q-y|: check the term, not equality with SAC."""
+    a, b = make_agent(sac), make_agent(sarc, "--kappa", "0")
+    assert all(torch.equal(p, q) for p, q in zip(a.qf.parameters(), b.qf.parameters()))
+    batch = random_batch(3)
+    torch.manual_seed(1)
+    a.update(batch, 0)
+    torch.manual_seed(1)
+    b.update(batch, 0)
+    assert b.logs["losses/qf_mse"][-1].item() == pytest.approx(a.logs["losses/qf_loss"][-1].item(), rel=1e-6)
+    assert b.logs["losses/retro_loss"][-1].item() == pytest.approx(2 * b.logs["losses/retro_l1"][-1].item(), rel=1e-5)
+
+
+def test_policy_delay_2_half_as_many_actor_updates():
+    agent = make_agent(sac, "--policy-delay", "2")
+    for j in range(50):
+        agent.update(random_batch(j), j)
+    assert len(agent.logs["losses/qf_loss"]) == 50 and len(agent.logs["losses/actor_loss"]) == 25
+
+
+def test_actor_squashing_and_logprob():
+    torch.manual_seed(0)
+    actor = sac.Actor(OBS, ACT, [16], np.array([-2.0, 0.0]), np.array([2.0, 1.0]))
+    obs = torch.randn(1000, OBS)
+    pi, logp = actor(obs)
+    assert (pi[:, 0].abs() <= 2).all() and (pi[:, 1] >= 0).all() and (pi[:, 1] <= 1).all()
+    det1, _ = actor(obs[:3], deterministic=True)
+    det2, _ = actor(obs[:3], deterministic=True)
+    assert torch.equal(det1, det2)
+    # log-prob equals torch.distributions with the tanh correction
+    torch.manual_seed(1)
+    pi, logp = actor(obs[:4])
+    torch.manual_seed(1)
+    h = actor.net(obs[:4])
+    mu, log_std = actor.mu_layer(h), actor.log_std_layer(h).clamp(-20, 2)
+    dist = torch.distributions.Normal(mu, log_std.exp())
+    u = mu + log_std.exp() * torch.randn_like(mu)
+    want = dist.log_prob(u).sum(-1) - torch.log(1 - torch.tanh(u) ** 2 + 1e-12).sum(-1)
+    torch.testing.assert_close(logp, want, rtol=1e-4, atol=1e-4)
+
+
+# --- the training loop -----------------------------------------------------------------------
+def train_in_process(module, tmp_path, *flags):
+    args = module.parse_args(["--logdir", str(tmp_path), *flags])
+    path = module.train(args)
+    return path, torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)
+
+
+@pytest.mark.parametrize("total,after,every", [(730, 100, 50), (400, 0, 25), (1000, 1000, 50)])
+def test_gradient_step_count_matches_spinningup(tmp_path, total, after, every):
+    _, ckpt = train_in_process(sac, tmp_path, "--env", "Pendulum-v1", "--total-steps", str(total),
+                               "--update-after", str(after), "--update-every", str(every), "--start-steps", "50",
+                               "--steps-per-epoch", str(total), "--eval-episodes", "0", "--batch-size", "16")
+    spinningup = sum(every for t in range(total) if t >= after and t % every == 0)
+    assert ckpt["agent"]["n_updates"] == spinningup
+
+
+def test_no_policy_action_until_start_steps(tmp_path, monkeypatch):
+    calls = []
+    real_act = sac.Agent.act
+    monkeypatch.setattr(sac.Agent, "act", lambda self, o, deterministic=False: calls.append(deterministic)
+                        or real_act(self, o, deterministic))
+    train_in_process(sac, tmp_path, "--env", "Pendulum-v1", "--total-steps", "300", "--start-steps", "120",
+                     "--update-after", "100", "--steps-per-epoch", "300", "--eval-episodes", "0")
+    assert calls.count(False) == 300 - 120 - 1  # the policy acts for t = 121 .. 299
+
+
+def episode_boundaries(ckpt, obs_dim):
+    data = ckpt["buffer"]["data"]
+    o, o2, d = data[:, :obs_dim], data[:, -obs_dim - 1:-1], data[:, -1]
+    ends = [i for i in range(len(data) - 1) if not torch.equal(o2[i], o[i + 1])]
+    return ends, d
+
+
+def test_termination_stored_as_done_1_truncation_as_done_0(tmp_path):
+    _, ckpt = train_in_process(sac, tmp_path / "h", "--env", "HopperBulletEnv-v0", "--total-steps", "300",
+                               "--start-steps", "300", "--update-after", "300", "--steps-per-epoch", "300",
+                               "--eval-episodes", "0")
+    ends, d = episode_boundaries(ckpt, 15)
+    assert len(ends) >= 3  # random actions make the hopper fall again and again
+    assert torch.nonzero(d[:-1]).flatten().tolist() == ends
+    _, ckpt = train_in_process(sac, tmp_path / "w", "--env", "walker-stand", "--total-steps", "2100",
+                               "--start-steps", "2100", "--update-after", "2100", "--steps-per-epoch", "2100",
+                               "--eval-episodes", "0")
+    ends, d = episode_boundaries(ckpt, 24)
+    assert ends == [999, 1999] and d.sum().item() == 0  # DMC time limits are truncations
+
+
+# --- as a user runs it -----------------------------------------------------------------------
+def test_same_seed_same_results_other_seed_differs(tmp_path):
+    args = ["--env", "Pendulum-v1", *TINY]
+    for name in ("a", "b"):
+        run_script("sarc.py", tmp_path / name, *args)
+    run_script("sarc.py", tmp_path / "c", *args, "--seed", "1")
+    a = read_progress(run_dir(tmp_path / "a", "Pendulum-v1", "sarc"))
+    b = read_progress(run_dir(tmp_path / "b", "Pendulum-v1", "sarc"))
+    c = read_progress(run_dir(tmp_path / "c", "Pendulum-v1", "sarc", seed=1))
+    assert a == b and len(a) == 2
+    assert [r["test_return"] for r in a] != [r["test_return"] for r in c]
+
+
+COMMON_TAGS = {"eval/test_return", "eval/test_return_std", "eval/q_error", "charts/episodic_return",
+               "charts/episodic_length", "charts/SPS", "losses/qf_loss", "losses/actor_loss", "losses/qf_values",
+               "losses/alpha"}
+SARC_TAGS = {"losses/retro_loss", "losses/retro_l1", "losses/retro_gap", "losses/qf_mse"}
+
+
+@pytest.mark.parametrize("script", ["sac.py", "sarc.py"])
+@pytest.mark.parametrize("env_id", ["walker-stand", "HopperBulletEnv-v0", "Pendulum-v1"])
+def test_smoke_outputs(tmp_path, script, env_id):
+    p = run_script(script, tmp_path, "--env", env_id, *TINY)
+    name = script[:-3]
+    path = run_dir(tmp_path, env_id, name)
+    assert f"epoch 2  step 400/400" in p.stdout
+    for f in ("progress.csv", "config.json", "checkpoint.pt", "final_model.pt"):
+        assert os.path.exists(os.path.join(path, f)), f
+    rows = read_progress(path, drop=())
+    assert [r["epoch"] for r in rows] == [1, 2] and [r["step"] for r in rows] == [200, 400]
+    assert list(rows[0])[:4] == ["epoch", "step", "test_return", "test_return_std"]
+    assert all(math.isfinite(v) for r in rows for v in r.values())
+    tags = tensorboard_scalars(path)
+    want = COMMON_TAGS | (SARC_TAGS if name == "sarc" else set())
+    assert want <= set(tags), want - set(tags)
+    assert all(math.isfinite(v) for tag in want for _, v in tags[tag])
+    assert [s for s, _ in tags["eval/test_return"]] == [200, 400]
+    config = __import__("json").load(open(os.path.join(path, "config.json")))
+    assert config["algo"] == name and config["args"]["env"] == env_id and "torch" in config["versions"]
+    model = torch.load(os.path.join(path, "final_model.pt"), weights_only=False)
+    assert {"actor", "qf", "config"} <= set(model)
+
+
+def test_refuses_to_overwrite_a_run(tmp_path):
+    args = ["--env", "Pendulum-v1", *TINY]
+    run_script("sac.py", tmp_path, *args)
+    before = open(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sac"), "progress.csv")).read()
+    p = run_script("sac.py", tmp_path, *args, check=False)
+    assert p.returncode == 2 and "already holds a run" in p.stderr and "--resume" in p.stderr
+    assert "Traceback" not in p.stderr
+    assert open(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sac"), "progress.csv")).read() == before
