@@ -465,7 +465,8 @@ def check_finite(agent, t):
         vals = torch.stack(v)
         bad = ~torch.isfinite(vals)
         if k != "losses/alpha" and bad.any():
-            step = agent.n_updates - len(v) + bad.nonzero()[0].item() + 1
+            n_steps = len(agent.logs["losses/qf_loss"])  # this epoch's gradient steps; actor losses every k-th
+            step = agent.n_updates - n_steps + bad.nonzero()[0].item() * (n_steps // len(v)) + 1
             raise RunError(f"non-finite {k} ({vals[bad][0].item()}) at gradient step {step} (before env step {t}); "
                            "the last good checkpoint stays on disk", EXIT_NON_FINITE)
     for name, p in [*agent.actor.named_parameters(), *agent.qf.named_parameters()]:

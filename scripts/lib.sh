@@ -8,6 +8,9 @@
 # run_one.sh LIST INDEX executes line INDEX (0-based) of it; sweep.sh runs all lines with a
 # pool of workers, slurm_sweep.sh as one Slurm job array (one line per array task).
 
+if (( BASH_VERSINFO[0] < 4 || (BASH_VERSINFO[0] == 4 && BASH_VERSINFO[1] < 3) )); then
+  echo "$(basename "$0"): needs bash >= 4.3 (this is $BASH_VERSION)" >&2; exit 2
+fi
 SCRIPTS_LIB_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 # shellcheck source=scripts/presets.sh
 source "$SCRIPTS_LIB_DIR/presets.sh"
@@ -126,14 +129,19 @@ build_run_list() {
   (( n > 0 )) || die "the selection is empty"
 }
 
-# read_run LIST INDEX: sets RUN_DIR, RUN_SCRIPT and RUN_ARGS (array) from line INDEX of LIST.
+# parse_run LINE: sets RUN_DIR, RUN_SCRIPT and RUN_ARGS (array) from a line of a run list.
+parse_run() {
+  local -a f
+  IFS=$'\t' read -r -a f <<<"$1"
+  RUN_DIR=${f[0]}; RUN_SCRIPT=${f[1]}; RUN_ARGS=("${f[@]:2}")
+}
+
+# read_run LIST INDEX: parse_run of line INDEX (0-based) of LIST.
 read_run() {
   local line
   line=$(sed -n "$(( $2 + 1 ))p" "$1")
   [[ -n $line ]] || die "no run $2 in $1"
-  local -a f
-  IFS=$'\t' read -r -a f <<<"$line"
-  RUN_DIR=${f[0]}; RUN_SCRIPT=${f[1]}; RUN_ARGS=("${f[@]:2}")
+  parse_run "$line"
 }
 
 # run_command: the command line of the run read by read_run, as an array CMD.
@@ -166,10 +174,10 @@ total_steps_of() {
 # dry_run LIST [SPS]: print each pending run's command (complete runs as comments) and a count;
 # with SPS (env steps per second of one run), the CPU-hours the pending runs need.
 dry_run() {
-  local list=$1 sps=${2-} n i state pending=0 complete=0 steps unknown=0 total=0
+  local list=$1 sps=${2-} n line state pending=0 complete=0 steps unknown=0 total=0
   n=$(wc -l <"$list")
-  for (( i = 0; i < n; i++ )); do
-    read_run "$list" "$i"; run_command
+  while IFS= read -r line; do
+    parse_run "$line"; run_command
     state=$(run_state "$RUN_DIR")
     case $state in
       complete) echo "# complete, skipped: $RUN_DIR"; complete=$((complete + 1)); continue ;;
@@ -180,7 +188,7 @@ dry_run() {
     pending=$((pending + 1))
     steps=$(total_steps_of "${RUN_ARGS[@]}")
     if [[ -n $steps ]]; then total=$((total + steps)); else unknown=$((unknown + 1)); fi
-  done
+  done <"$list"
   note "$n runs: $pending to run, $complete complete"
   if [[ -n $sps ]]; then
     local hours
@@ -197,13 +205,14 @@ dry_run() {
 # any was interrupted or has no status yet, else 0. A run without a status line counts as failed
 # (its worker died) unless SUMMARY_MISSING_OK=1 (then as SUMMARY_MISSING_LABEL: "not started").
 summarize() {
-  local list=$1 dir=$2 n i status rc secs rundir cmd
+  local list=$1 dir=$2 n i=-1 line status rc secs rundir cmd
   local done=0 skipped=0 failed=0 interrupted=0 notrun=0
   local -a failed_lines=() interrupted_lines=()
   n=$(wc -l <"$list")
-  for (( i = 0; i < n; i++ )); do
+  while IFS= read -r line; do
+    i=$(( i + 1 ))
     if [[ ! -s $dir/$i ]]; then
-      read_run "$list" "$i"; run_command
+      parse_run "$line"; run_command
       if (( ${SUMMARY_MISSING_OK:-0} )); then notrun=$((notrun + 1))
       else failed=$((failed + 1)); failed_lines+=("  [no status: the run's worker died] $(quote_cmd "${CMD[@]}")"); fi
       continue
@@ -214,9 +223,10 @@ summarize() {
       skipped) skipped=$((skipped + 1)) ;;
       interrupted) interrupted=$((interrupted + 1)); interrupted_lines+=("  $rundir (checkpoint written; the next sweep resumes it)") ;;
       *) failed=$((failed + 1))
+         if [[ $rc == locked ]]; then failed_lines+=("  [another sweep is running it] $cmd"); continue; fi
          failed_lines+=("  [exit $rc] $cmd" "      log: $rundir/sweep.log: $(grep -v '^=== ' "$rundir/sweep.log" 2>/dev/null | tail -n 1 | cut -c1-200)") ;;
     esac
-  done
+  done <"$list"
   echo "== sweep summary: $n runs: $done done, $skipped skipped (complete), $failed failed, $interrupted interrupted$( ((notrun)) && echo ", $notrun ${SUMMARY_MISSING_LABEL:-not started}")"
   if (( failed )); then echo "failed runs:"; printf '%s\n' "${failed_lines[@]}"; fi
   if (( interrupted )); then echo "interrupted runs:"; printf '%s\n' "${interrupted_lines[@]}"; fi

@@ -32,7 +32,8 @@ report() {
   fi
   if [[ ${SARC_SWEEP_QUIET:-0} != 1 ]]; then
     printf '[%d/%d] %-11s %5ss  %s%s\n' "$(( INDEX + 1 ))" "$N" "$status" "$secs" "$NAME" \
-      "$( [[ $status == failed ]] && echo "  (exit $rc, see $RUN_DIR/sweep.log)")"
+      "$( [[ $status == failed ]] && if [[ $rc == locked ]]; then echo "  (another sweep is running it)"
+          else echo "  (exit $rc, see $RUN_DIR/sweep.log)"; fi)"
   fi
 }
 
@@ -40,7 +41,6 @@ LOCK_DIR="$(dirname "$RUN_DIR")/.sweep-locks"
 mkdir -p "$LOCK_DIR"
 exec 9>"$LOCK_DIR/$NAME.lock"
 if command -v flock >/dev/null && ! flock -n 9; then
-  echo "$NAME: another sweep is running it" >&2
   report failed locked
   exit 1
 fi

@@ -26,7 +26,7 @@ Slurm options:
   --time T            time limit per run, e.g. 24:00:00 (default: the partition's); a run that
                       reaches it checkpoints and is requeued, so any limit works
   --cpus N            CPUs per run (default: $CPUS); OMP_NUM_THREADS is set to it
-  --mem M             memory per run (default: $MEM; the 1M-transition replay buffer needs ~1G)
+  --mem M             memory per run (default: $MEM; the 1M-transition replay buffer takes a few 100 MB)
   --max-parallel N    at most N runs at once (--array=...%N)
   --account A, --qos Q
   --signal-lead S     seconds before the time limit at which the run checkpoints (default: $LEAD)
@@ -77,10 +77,10 @@ build_run_list "$WORK/all.tsv"
 # Leave complete runs out of the array.
 : >"$WORK/runs.tsv"
 N_ALL=$(wc -l <"$WORK/all.tsv")
-for (( i = 0; i < N_ALL; i++ )); do
-  read_run "$WORK/all.tsv" "$i"
-  [[ $(run_state "$RUN_DIR") == complete ]] || sed -n "$(( i + 1 ))p" "$WORK/all.tsv" >>"$WORK/runs.tsv"
-done
+while IFS= read -r line; do
+  parse_run "$line"
+  [[ $(run_state "$RUN_DIR") == complete ]] || echo "$line" >>"$WORK/runs.tsv"
+done <"$WORK/all.tsv"
 N=$(wc -l <"$WORK/runs.tsv")
 if (( N == 0 )); then echo "all $N_ALL runs are complete: nothing to submit"; exit 0; fi
 
@@ -120,9 +120,13 @@ EOF
 }
 
 if (( DRY_RUN )); then
+  PYTHON=$PYTHON_ABS
   sbatch_script
   echo "# the $N runs (array task i runs line i of $SWEEP_DIR/runs.tsv; $(( N_ALL - N )) complete runs left out):"
-  for (( i = 0; i < N; i++ )); do read_run "$WORK/runs.tsv" "$i"; run_command; echo "# $i: $(quote_cmd "${CMD[@]}")"; done
+  i=0
+  while IFS= read -r line; do
+    parse_run "$line"; run_command; echo "# $i: $(quote_cmd "${CMD[@]}")"; i=$(( i + 1 ))
+  done <"$WORK/runs.tsv"
   exit 0
 fi
 

@@ -12,7 +12,7 @@
 # Stops the daemons (by their pid files) and removes the folder at the end.
 #
 #   scripts/slurm_test.sh [--install] [--require] [--keep] [--env ENV]
-#     --install   apt-get install slurm-wlm munge if missing (Debian/Ubuntu)
+#     --install   apt-get install slurm-wlm munge if missing (Debian/Ubuntu; a failed install skips)
 #     --require   fail (exit 1) instead of skipping (exit 0) when Slurm can't be run here
 #     --keep      keep the temporary folder (logs, slurm.conf) for inspection
 #     --env ENV   task of step 1 (default: Pendulum-v1)
@@ -27,7 +27,7 @@ while (( $# )); do
     --require) REQUIRE=1 ;;
     --keep) KEEP=1 ;;
     --env) ENV_ID=$2; shift ;;
-    -h|--help) sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
     *) echo "slurm_test.sh: unknown option $1" >&2; exit 2 ;;
   esac
   shift
@@ -46,8 +46,10 @@ log() { echo "slurm_test.sh: [$(( SECONDS ))s] $*"; }
 if ! command -v slurmctld >/dev/null || ! command -v munged >/dev/null; then
   if (( INSTALL )); then
     log "installing slurm-wlm and munge"
-    DEBIAN_FRONTEND=noninteractive apt-get update -qq >/dev/null
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq slurm-wlm munge >/dev/null
+    if ! { DEBIAN_FRONTEND=noninteractive apt-get update -qq >/dev/null &&
+           DEBIAN_FRONTEND=noninteractive apt-get install -y -qq slurm-wlm munge >/dev/null; }; then
+      skip "apt-get install slurm-wlm munge failed"
+    fi
   else
     skip "slurmctld/munged not installed (apt-get install slurm-wlm munge, or pass --install)"
   fi
@@ -59,10 +61,15 @@ chmod 755 "$T"
 mkdir -p "$T/munge" "$T/state" "$T/spool" "$T/log" "$T/work"
 chmod 700 "$T/munge"
 
+# alive PID: the process exists and is not a zombie.
+alive() { [[ -r /proc/$1/status ]] && ! grep -q '^State:[[:space:]]*Z' "/proc/$1/status" 2>/dev/null; }
 stop_daemons() {
-  local f
+  local f pid i
   for f in "$T/slurmd.pid" "$T/slurmctld.pid" "$T/munge/munged.pid"; do
-    if [[ -s $f ]]; then kill "$(cat "$f")" 2>/dev/null || true; fi
+    [[ -s $f ]] || continue
+    pid=$(cat "$f")
+    kill "$pid" 2>/dev/null || continue
+    for (( i = 0; i < 100; i++ )); do alive "$pid" || break; sleep 0.1; done
   done
 }
 show_logs() {
@@ -103,7 +110,7 @@ SlurmctldHost=$HOST(127.0.0.1)
 SlurmctldPort=$PORT1
 SlurmdPort=$PORT2
 AuthType=auth/munge
-AuthInfo=socket=$T/munge/munge.sock
+AuthInfo=socket=$T/munge/munge.sock,cred_expire=5
 CredType=cred/munge
 SlurmUser=root
 SlurmdUser=root
@@ -123,7 +130,7 @@ AccountingStorageType=accounting_storage/none
 MpiDefault=none
 ReturnToService=2
 SchedulerType=sched/backfill
-SchedulerParameters=sched_min_interval=100000
+SchedulerParameters=bf_interval=1,sched_interval=2
 KillWait=30
 NodeName=$HOST NodeAddr=127.0.0.1 CPUs=$NCPU RealMemory=$MEM_MB State=UNKNOWN
 PartitionName=test Nodes=$HOST Default=YES MaxTime=INFINITE State=UP

@@ -1,5 +1,30 @@
 import os
+import signal
 import sys
+
+import pytest
+import torch
 
 # Tests import the top-level scripts (envs, sac, sarc, ...) as modules.
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+@pytest.fixture(autouse=True)
+def keep_signal_handlers():
+    """train() installs SIGTERM/SIGINT handlers; give pytest its own back after each test."""
+    saved = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    yield
+    for s, h in saved.items():
+        signal.signal(s, h)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def one_thread():
+    """One intra-op thread here and in the scripts the tests start: the test networks are tiny,
+    and two threads on a busy 2-core machine slow each gradient step by an order of magnitude."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("OMP_NUM_THREADS", "1")
+        yield
+    torch.set_num_threads(threads)

@@ -2,7 +2,6 @@
 import copy
 import math
 import os
-import signal
 
 import numpy as np
 import pytest
@@ -13,15 +12,6 @@ import sarc
 from helpers import TINY, read_progress, run_dir, run_script, tensorboard_scalars
 
 OBS, ACT, B = 5, 2, 8
-
-
-@pytest.fixture(autouse=True)
-def keep_signal_handlers():
-    """train() installs SIGTERM/SIGINT handlers; give pytest its own back."""
-    saved = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
-    yield
-    for s, h in saved.items():
-        signal.signal(s, h)
 
 
 def make_agent(module, *flags, seed=0):

@@ -1,0 +1,601 @@
+"""Deep Deterministic Policy Gradient (DDPG), as in OpenAI SpinningUp's PyTorch implementation:
+a baseline of "SARC: Soft Actor Retrospective Critic". One file, read top to bottom: arguments,
+networks, replay buffer, losses and update, training loop with evaluation, checkpoints.
+
+    python ddpg.py --env walker-walk --seed 0
+
+Every default is SpinningUp's (the paper keeps them; DESIGN.md section 2). Outputs go to
+{logdir}/{env}__{exp_name}__s{seed}/: TensorBoard events, progress.csv (one row per epoch),
+config.json, checkpoint.pt (latest, for --resume) and final_model.pt.
+"""
+import argparse
+import collections
+import csv
+import json
+import os
+import platform
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+import envs
+
+ALGO = os.path.splitext(os.path.basename(__file__))[0]
+EXIT_BAD_INPUT, EXIT_NON_FINITE, EXIT_CHECKPOINT_FAILED, EXIT_INTERRUPTED = 2, 3, 4, 75
+# Flags that may change when a run is resumed; every other flag must match the checkpoint.
+RESUMABLE_FLAGS = {"total_steps", "resume", "checkpoint_every", "device", "logdir"}
+
+
+# ---------------------------------------------------------------------------------------------
+# Arguments
+# ---------------------------------------------------------------------------------------------
+def _checked(kind, ok, what):
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {kind.__name__}, got {text!r}")
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
+        return value
+    return parse
+
+
+pos_int = _checked(int, lambda v: v > 0, "> 0")
+nonneg_int = _checked(int, lambda v: v >= 0, ">= 0")
+nonneg_float = _checked(float, lambda v: v >= 0, ">= 0")
+unit_float = _checked(float, lambda v: 0 <= v <= 1, "in [0, 1]")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage dump
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def parse_args(argv=None):
+    p = _Parser(description=__doc__.split("\n\n")[0],
+                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    a = p.add_argument
+    a("--env", default="walker-walk", help="task: DMC 'domain-task', PyBullet or gymnasium id")
+    a("--seed", type=nonneg_int, default=0, help="seeds python, numpy, torch and the envs")
+    a("--total-steps", type=pos_int, default=2_000_000, help="environment steps (paper: 2M)")
+    a("--steps-per-epoch", type=pos_int, default=4000, help="evaluation and logging cadence (SpinningUp)")
+    a("--eval-episodes", type=nonneg_int, default=10, help="deterministic test episodes per epoch (SpinningUp)")
+    a("--start-steps", type=nonneg_int, default=10000, help="uniform random actions while t <= this (SpinningUp)")
+    a("--update-after", type=nonneg_int, default=1000, help="no gradient step before this many env steps (SpinningUp)")
+    a("--update-every", type=pos_int, default=50, help="every this many env steps, as many gradient steps (SpinningUp)")
+    a("--batch-size", type=pos_int, default=100, help="minibatch size (SpinningUp)")
+    a("--buffer-size", type=pos_int, default=1_000_000, help="replay capacity (SpinningUp)")
+    a("--gamma", type=unit_float, default=0.99, help="discount (SpinningUp)")
+    a("--polyak", type=unit_float, default=0.995, help="fraction of the target kept at each update (SpinningUp)")
+    a("--hidden-sizes", type=pos_int, nargs="+", default=[256, 256], help="actor and critic MLP (SpinningUp; Fig. 5: 400 300)")
+    a("--max-ep-len", type=pos_int, default=1000, help="episode horizon (SpinningUp)")
+    a("--pi-lr", type=_checked(float, lambda v: v > 0, "> 0"), default=1e-3, help="actor Adam learning rate (SpinningUp)")
+    a("--q-lr", type=_checked(float, lambda v: v > 0, "> 0"), default=1e-3, help="critic Adam learning rate (SpinningUp)")
+    a("--act-noise", type=nonneg_float, default=0.1, help="std of the Gaussian exploration noise, in action units (SpinningUp)")
+    a("--logdir", default="runs", help="parent of the run directory")
+    a("--exp-name", default=ALGO, help="name of this variant in the run directory and plots")
+    a("--device", choices=["auto", "cpu", "cuda"], default="auto", help="auto = cuda when available")
+    a("--checkpoint-every", type=pos_int, default=100_000, help="env steps between checkpoints (and one at the end)")
+    a("--resume", action="store_true", help="continue the run in its directory from its latest checkpoint")
+    return p.parse_args(argv)
+
+
+# ---------------------------------------------------------------------------------------------
+# Networks
+# ---------------------------------------------------------------------------------------------
+def mlp(sizes, out_act=nn.Identity):
+    layers = []
+    for j in range(len(sizes) - 1):
+        layers += [nn.Linear(sizes[j], sizes[j + 1]), nn.ReLU() if j < len(sizes) - 2 else out_act()]
+    return nn.Sequential(*layers)
+
+
+class Actor(nn.Module):
+    """Deterministic policy mu_theta(s) (SpinningUp's MLPActor): an MLP ending in tanh, mapped onto
+    the action box."""
+
+    def __init__(self, obs_dim, act_dim, hidden_sizes, act_low, act_high):
+        super().__init__()
+        self.net = mlp([obs_dim, *hidden_sizes, act_dim], nn.Tanh)
+        # tanh output in [-1, 1] mapped onto the action box (SpinningUp: * act_limit)
+        self.register_buffer("act_scale", torch.as_tensor((act_high - act_low) / 2, dtype=torch.float32))
+        self.register_buffer("act_bias", torch.as_tensor((act_high + act_low) / 2, dtype=torch.float32))
+
+    def forward(self, obs):
+        return self.net(obs) * self.act_scale + self.act_bias
+
+
+class Critics(nn.Module):
+    """n Q-functions as one module (DDPG: n=1, its single Q_phi; SAC and TD3: the twin critics):
+    each layer's weights are stacked along a leading critic axis so all critics run in one batched
+    matmul per layer. Each critic is initialised exactly like its own nn.Linear MLP (SpinningUp's
+    MLPQFunction)."""
+
+    def __init__(self, obs_dim, act_dim, hidden_sizes, n=2):
+        super().__init__()
+        nets = [mlp([obs_dim + act_dim, *hidden_sizes, 1]) for _ in range(n)]
+        linears = [[m for m in net if isinstance(m, nn.Linear)] for net in nets]
+        self.weights = nn.ParameterList(
+            [nn.Parameter(torch.stack([ls[k].weight.detach().T for ls in linears])) for k in range(len(linears[0]))])
+        self.biases = nn.ParameterList(
+            [nn.Parameter(torch.stack([ls[k].bias.detach()[None] for ls in linears])) for k in range(len(linears[0]))])
+
+    def forward(self, obs, act):
+        """Q-values of every critic, shape (n, batch)."""
+        x = torch.cat([obs, act], -1).expand(len(self.weights[0]), -1, -1)
+        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(b, x, w)
+            if k < len(self.weights) - 1:
+                x = F.relu(x)
+        return x.squeeze(-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Replay buffer
+# ---------------------------------------------------------------------------------------------
+class ReplayBuffer:
+    """FIFO buffer of (o, a, r, o2, d) rows in one preallocated tensor on the training device,
+    so a minibatch is one index operation and a few views."""
+
+    def __init__(self, obs_dim, act_dim, size, device):
+        self.dims = (obs_dim, act_dim, 1, obs_dim, 1)
+        self.data = torch.zeros(size, sum(self.dims), dtype=torch.float32, device=device)
+        self.ptr, self.size, self.max_size = 0, 0, size
+
+    def store(self, o, a, r, o2, d):
+        row = np.concatenate([o, a, [r], o2, [d]]).astype(np.float32)
+        self.data[self.ptr] = torch.from_numpy(row)
+        self.ptr = (self.ptr + 1) % self.max_size
+        self.size = min(self.size + 1, self.max_size)
+
+    def last_actions(self, n):
+        """Actions of the n most recent transitions, oldest first (to replay an episode)."""
+        idx = [(self.ptr - n + i) % self.max_size for i in range(n)]
+        o_dim, a_dim = self.dims[:2]
+        return self.data[idx, o_dim:o_dim + a_dim].cpu().numpy()
+
+    def sample(self, batch_size):
+        idx = torch.randint(0, self.size, (batch_size,), device=self.data.device)
+        o, a, r, o2, d = self.data[idx].split(self.dims, dim=1)
+        return o, a, r.squeeze(1), o2, d.squeeze(1)
+
+    def state_dict(self):
+        return {"data": self.data[:self.size].cpu(), "ptr": self.ptr, "size": self.size}
+
+    def load_state_dict(self, state):
+        self.data[:state["size"]] = state["data"].to(self.data.device)
+        self.ptr, self.size = state["ptr"], state["size"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Losses and update
+# ---------------------------------------------------------------------------------------------
+class Agent:
+    """Actor, one critic, their targets and optimizers, and one gradient step of DDPG."""
+
+    def __init__(self, obs_dim, act_dim, act_low, act_high, args, device):
+        self.args = args
+        self.actor = Actor(obs_dim, act_dim, args.hidden_sizes, act_low, act_high).to(device)
+        self.qf = Critics(obs_dim, act_dim, args.hidden_sizes, n=1).to(device)
+        self.actor_targ = Actor(obs_dim, act_dim, args.hidden_sizes, act_low, act_high).to(device)
+        self.actor_targ.load_state_dict(self.actor.state_dict())  # theta_targ <- theta
+        self.actor_targ.requires_grad_(False)
+        self.qf_targ = Critics(obs_dim, act_dim, args.hidden_sizes, n=1).to(device)
+        self.qf_targ.load_state_dict(self.qf.state_dict())  # phi_targ <- phi
+        self.qf_targ.requires_grad_(False)
+        self.act_low, self.act_high = (torch.as_tensor(x, dtype=torch.float32, device=device) for x in (act_low, act_high))
+        fused = dict(fused=True)  # one kernel per optimizer step instead of one per tensor
+        self.pi_opt = torch.optim.Adam(self.actor.parameters(), lr=args.pi_lr, **fused)
+        self.q_opt = torch.optim.Adam(self.qf.parameters(), lr=args.q_lr, **fused)
+        self.n_updates, self.n_actor_updates, self.n_target_updates = 0, 0, 0
+        self.logs = collections.defaultdict(list)  # per-step tensors, reduced once per epoch
+
+    def update(self, batch, j):
+        """One gradient step on a minibatch (j, the step's number within its block, is unused:
+        DDPG has no policy delay)."""
+        args, logs = self.args, self.logs
+        o, a, r, o2, d = batch
+
+        # Target y(r, s', d): the target critic at the target actor's action at s'.
+        with torch.no_grad():
+            q_targ = self.qf_targ(o2, self.actor_targ(o2))[0]
+            y = r + args.gamma * (1 - d) * q_targ
+
+        # Critic step: MSE against the target (SpinningUp's loss_q).
+        q = self.qf(o, a)
+        qf_loss = ((q - y) ** 2).mean(1).sum()
+        self.q_opt.zero_grad(set_to_none=True)
+        qf_loss.backward()
+        self.q_opt.step()
+        logs["losses/qf_loss"].append(qf_loss.detach())
+        logs["losses/qf_values"].append(q.detach().mean())
+
+        # Actor step on every critic step, maximising Q_phi(s, mu(s)) with the critic held fixed:
+        # gradients flow into the actor's parameters only; then both targets follow:
+        # targ <- polyak * targ + (1 - polyak) * current, for the actor and the critic.
+        actor_loss = -self.qf(o, self.actor(o))[0].mean()
+        self.pi_opt.zero_grad(set_to_none=True)
+        actor_loss.backward(inputs=list(self.actor.parameters()))
+        self.pi_opt.step()
+        logs["losses/actor_loss"].append(actor_loss.detach())
+        self.n_actor_updates += 1
+        with torch.no_grad():
+            torch._foreach_lerp_([*self.actor_targ.parameters(), *self.qf_targ.parameters()],
+                                 [*self.actor.parameters(), *self.qf.parameters()], 1 - args.polyak)
+        self.n_target_updates += 1
+        self.n_updates += 1
+
+    @torch.inference_mode()
+    def act(self, obs, deterministic=False):
+        """mu(s); for exploration plus N(0, act_noise) noise, clipped to the action box
+        (SpinningUp's get_action: the noise is in action units, not scaled by the bound)."""
+        obs = torch.as_tensor(obs, dtype=torch.float32, device=self.actor.act_scale.device)
+        a = self.actor(obs)
+        if not deterministic:
+            a = torch.clamp(a + self.args.act_noise * torch.randn_like(a), self.act_low, self.act_high)
+        return a.cpu().numpy()
+
+    @torch.inference_mode()
+    def q_value(self, obs, act):
+        """Q_phi(s, a) (the min over the one critic), compared with Monte-Carlo returns."""
+        dev = self.actor.act_scale.device
+        obs, act = (torch.as_tensor(x, dtype=torch.float32, device=dev)[None] for x in (obs, act))
+        return self.qf(obs, act).min(0).values.item()
+
+    def modules(self):
+        return dict(actor=self.actor, qf=self.qf, actor_targ=self.actor_targ, qf_targ=self.qf_targ,
+                    pi_opt=self.pi_opt, q_opt=self.q_opt)
+
+    def state_dict(self):
+        state = {k: m.state_dict() for k, m in self.modules().items()}
+        return {**state, "n_updates": self.n_updates, "n_actor_updates": self.n_actor_updates,
+                "n_target_updates": self.n_target_updates}
+
+    def load_state_dict(self, state):
+        for k, m in self.modules().items():
+            m.load_state_dict(state[k])
+        self.n_updates = state["n_updates"]
+        self.n_actor_updates, self.n_target_updates = state["n_actor_updates"], state["n_target_updates"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Run directory, checkpoints, logging
+# ---------------------------------------------------------------------------------------------
+class RunError(Exception):
+    """A problem the user can fix; printed as one line, exit code attached."""
+
+    def __init__(self, message, code=EXIT_BAD_INPUT):
+        super().__init__(message)
+        self.code = code
+
+
+def run_dir_of(args):
+    return os.path.join(args.logdir, f"{args.env}__{args.exp_name}__s{args.seed}")
+
+
+def atomic_save(obj, path):
+    """torch.save to path.tmp, fsync, then rename: a crash leaves the old file or the new one."""
+    tmp = path + ".tmp"
+    try:
+        with open(tmp, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def save_checkpoint(state, run_dir):
+    """Write checkpoint.pt; the one it replaces stays as checkpoint.prev.pt until then."""
+    path = os.path.join(run_dir, "checkpoint.pt")
+    try:
+        atomic_save(state, path + ".new")
+        if os.path.exists(path):
+            os.replace(path, os.path.join(run_dir, "checkpoint.prev.pt"))
+        os.replace(path + ".new", path)
+    except OSError as e:
+        raise RunError(f"could not write a checkpoint in {run_dir} at step {state['t']} ({e.strerror or e}); "
+                       "the previous checkpoint is kept: free space and --resume", EXIT_CHECKPOINT_FAILED)
+
+
+def load_checkpoint(run_dir):
+    """The latest sound checkpoint: checkpoint.pt, else checkpoint.prev.pt (saying so)."""
+    problems = []
+    for name in ("checkpoint.pt", "checkpoint.pt.new", "checkpoint.prev.pt"):
+        path = os.path.join(run_dir, name)
+        if not os.path.exists(path):
+            continue
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=False)
+            if not isinstance(state, dict) or "t" not in state:
+                raise ValueError("not a checkpoint of these scripts")
+        except Exception as e:
+            problems.append(f"{name} is unreadable ({type(e).__name__})")
+            continue
+        if problems:
+            print(f"warning: {'; '.join(problems)}; resuming from {name} (step {state['t']})", file=sys.stderr)
+        return state
+    raise RunError(f"--resume: no usable checkpoint in {run_dir}" + (f" ({'; '.join(problems)})" if problems else ""))
+
+
+def check_compatible(state, args):
+    old = state["config"]["args"]
+    if state["config"]["algo"] != ALGO:
+        raise RunError(f"--resume: the checkpoint in {run_dir_of(args)} was written by {state['config']['algo']}.py, not {ALGO}.py")
+    diff = [f"--{k.replace('_', '-')} {old[k]!r} (checkpoint) vs {v!r}" for k, v in vars(args).items()
+            if k not in RESUMABLE_FLAGS and old.get(k) != v]
+    if diff:
+        raise RunError("--resume: flags differ from the checkpoint's: " + "; ".join(diff))
+
+
+def versions():
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=os.path.dirname(os.path.abspath(__file__)),
+                                capture_output=True, text=True, timeout=10).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        commit = "unknown"
+    import gymnasium
+    return {"python": platform.python_version(), "torch": torch.__version__, "numpy": np.__version__,
+            "gymnasium": gymnasium.__version__, "git_commit": commit}
+
+
+class ProgressCsv:
+    """progress.csv, one row per epoch; on resume the rows after the checkpoint are dropped."""
+
+    def __init__(self, path, keep_until_step=None):
+        self.path, self.fields = path, None
+        if keep_until_step is not None and os.path.exists(path):
+            with open(path, newline="") as f:
+                rows = [r for r in csv.DictReader(f) if int(r["step"]) <= keep_until_step]
+            if rows:
+                self.fields = list(rows[0])
+            with open(path + ".tmp", "w", newline="") as f:
+                if self.fields:
+                    w = csv.DictWriter(f, self.fields)
+                    w.writeheader()
+                    w.writerows(rows)
+            os.replace(path + ".tmp", path)
+        elif os.path.exists(path):
+            os.remove(path)
+
+    def write(self, row):
+        new = self.fields is None
+        self.fields = self.fields or list(row)
+        with open(self.path, "a", newline="") as f:
+            w = csv.DictWriter(f, self.fields)
+            if new:
+                w.writeheader()
+            w.writerow(row)
+
+
+def evaluate(agent, test_env, args):
+    """Deterministic test episodes; online Q-error (paper section 6.3): Q(s0, a0) of the first
+    deterministic action against the discounted Monte-Carlo return of that episode."""
+    rets, q0s, mcs = [], [], []
+    for _ in range(args.eval_episodes):
+        o, _ = test_env.reset()
+        ep_ret, mc, discount, done, ep_len = 0.0, 0.0, 1.0, False, 0
+        while not done:
+            a = agent.act(o, deterministic=True)
+            if ep_len == 0:
+                q0s.append(agent.q_value(o, a))
+            o, r, term, trunc, _ = test_env.step(a)
+            ep_ret, mc, discount, ep_len = ep_ret + r, mc + discount * r, discount * args.gamma, ep_len + 1
+            done = term or trunc or ep_len == args.max_ep_len
+        rets.append(ep_ret)
+        mcs.append(mc)
+    if not rets:
+        return {}
+    q0s, mcs = np.array(q0s), np.array(mcs)
+    return {"test_return": float(np.mean(rets)), "test_return_std": float(np.std(rets)),
+            "q_error": float(np.mean((q0s - mcs) ** 2)), "q_s0a0": float(q0s.mean()), "mc_return": float(mcs.mean())}
+
+
+def check_finite(agent, t):
+    """Stop on a non-finite loss (naming it and its gradient step) or parameter."""
+    for k, v in agent.logs.items():
+        vals = torch.stack(v)
+        bad = ~torch.isfinite(vals)
+        if bad.any():
+            step = agent.n_updates - len(v) + bad.nonzero()[0].item() + 1
+            raise RunError(f"non-finite {k} ({vals[bad][0].item()}) at gradient step {step} (before env step {t}); "
+                           "the last good checkpoint stays on disk", EXIT_NON_FINITE)
+    for name, p in [*agent.actor.named_parameters(), *agent.qf.named_parameters()]:
+        if not torch.isfinite(p).all():
+            raise RunError(f"non-finite parameter {name} before env step {t}; the last good checkpoint stays on disk",
+                           EXIT_NON_FINITE)
+
+
+def reduce_logs(agent, t):
+    """Epoch means of the per-step statistics: one host sync per epoch."""
+    check_finite(agent, t)
+    out = {k: torch.stack(v).mean().item() for k, v in agent.logs.items()}
+    agent.logs.clear()
+    return out
+
+
+class Progress:
+    """A live line on a terminal; one line per epoch either way."""
+
+    def __init__(self, total, start):
+        self.total, self.tty, self.last = total, sys.stdout.isatty(), 0.0
+        self.t0, self.s0 = time.time(), start
+
+    def rate_eta(self, t):
+        sps = (t - self.s0) / max(time.time() - self.t0, 1e-9)
+        eta = (self.total - t) / max(sps, 1e-9)
+        return sps, f"{int(eta // 3600)}h{int(eta % 3600 // 60):02d}m"
+
+    def step(self, t):
+        if self.tty and time.time() - self.last > 1:
+            self.last = time.time()
+            sps, eta = self.rate_eta(t)
+            print(f"\rstep {t}/{self.total}  {sps:.0f} steps/s  ETA {eta}  ", end="", flush=True)
+
+    def epoch(self, epoch, t, row):
+        sps, eta = self.rate_eta(t)
+        ret = f"{row['test_return']:.1f}" if "test_return" in row else "-"
+        print(f"{chr(13) if self.tty else ''}epoch {epoch}  step {t}/{self.total}  test_return {ret}  "
+              f"{sps:.0f} steps/s  ETA {eta}", flush=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Training loop
+# ---------------------------------------------------------------------------------------------
+def train(args):
+    run_dir = run_dir_of(args)
+    has_run = any(os.path.exists(os.path.join(run_dir, f))
+                  for f in ("progress.csv", "config.json", "checkpoint.pt", "checkpoint.prev.pt", "final_model.pt"))
+    state = None
+    if args.resume:
+        state = load_checkpoint(run_dir)
+        check_compatible(state, args)
+        if state["t"] >= args.total_steps and os.path.exists(os.path.join(run_dir, "final_model.pt")):
+            raise RunError(f"{run_dir} is already complete ({state['t']} steps); raise --total-steps to go on", 0)
+    elif has_run:
+        raise RunError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another "
+                       "--exp-name, --seed or --logdir (or delete that directory)")
+    device = torch.device("cuda" if args.device == "auto" and torch.cuda.is_available() else
+                          "cpu" if args.device == "auto" else args.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise RunError("--device cuda: no CUDA device is available")
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    try:
+        env = envs.make_env(args.env, args.seed)
+        test_env = envs.make_env(args.env, args.seed + 10_000)
+    except envs.UnknownEnvError as e:
+        raise RunError(str(e))
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    low, high = env.action_space.low, env.action_space.high
+    agent = Agent(obs_dim, act_dim, low, high, args, device)
+    rb = ReplayBuffer(obs_dim, act_dim, args.buffer_size, device)
+
+    from torch.utils.tensorboard import SummaryWriter
+    os.makedirs(run_dir, exist_ok=True)
+    t, ep_ret, ep_len, elapsed = 0, 0.0, 0, 0.0
+    ep_rng = envs.get_rng_state(env)
+    o, _ = env.reset()
+    if state is not None:
+        agent.load_state_dict(state["agent"])
+        rb.load_state_dict(state["buffer"])
+        t, ep_ret, ep_len, elapsed, ep_rng = state["t"], state["ep_ret"], state["ep_len"], state["elapsed"], state["ep_rng"]
+        random.setstate(state["rng"]["python"])
+        np.random.set_state(state["rng"]["numpy"])
+        torch.set_rng_state(state["rng"]["torch"])
+        if device.type == "cuda" and state["rng"].get("cuda") is not None:
+            torch.cuda.set_rng_state(state["rng"]["cuda"])
+        env.action_space.np_random.bit_generator.state = state["rng"]["action_space"]
+        envs.set_rng_state(test_env, state["rng"]["test_env"])
+        # Put the training env back where it was: same episode start, then the episode's actions
+        # again (the simulators are deterministic); if that fails, start a new episode.
+        envs.set_rng_state(env, ep_rng)
+        o, _ = env.reset()
+        for a in rb.last_actions(ep_len):
+            o, *_ = env.step(a)
+        if not np.array_equal(o, state["obs"]):
+            print(f"note: could not replay the episode in flight at step {t}; starting a new one", file=sys.stderr)
+            ep_rng = envs.get_rng_state(env)
+            o, _ = env.reset()
+            ep_ret, ep_len = 0.0, 0
+        agent.logs.update(state["logs"])
+        print(f"resumed {run_dir} at step {t}", flush=True)
+    config = {"algo": ALGO, "args": vars(args), "versions": versions()}
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        json.dump(config, f, indent=2)
+    writer = SummaryWriter(run_dir, purge_step=t if state is not None else None)
+    progress_csv = ProgressCsv(os.path.join(run_dir, "progress.csv"), t if state is not None else None)
+
+    def checkpoint():
+        check_finite(agent, t)  # never replace the last good checkpoint with a broken one
+        save_checkpoint({
+            "t": t, "ep_ret": ep_ret, "ep_len": ep_len, "ep_rng": ep_rng, "obs": o, "elapsed": elapsed + time.time() - t_start,
+            "agent": agent.state_dict(), "buffer": rb.state_dict(), "logs": dict(agent.logs), "config": config,
+            "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+                    "cuda": torch.cuda.get_rng_state() if device.type == "cuda" else None,
+                    "action_space": env.action_space.np_random.bit_generator.state,
+                    "test_env": envs.get_rng_state(test_env)},
+        }, run_dir)
+
+    stop = []  # set by SIGTERM / SIGINT: checkpoint at the end of the current step, then exit
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda signum, frame: stop.append(signum))
+    progress = Progress(args.total_steps, t)
+    t_start, t_epoch, t_epoch_start = time.time(), time.time(), t
+    while t < args.total_steps:
+        # Uniform random actions while t <= start_steps (SpinningUp's `t > start_steps` test).
+        a = agent.act(o) if t > args.start_steps else env.action_space.sample()
+        o2, r, terminated, truncated, _ = env.step(a)
+        ep_ret, ep_len = ep_ret + r, ep_len + 1
+        # Only a true termination is stored as done: time limits are bootstrapped through
+        # (SpinningUp also ignores a done at exactly max_ep_len).
+        rb.store(o, a, r, o2, float(terminated and ep_len < args.max_ep_len))
+        o = o2
+        if terminated or truncated or ep_len == args.max_ep_len:
+            writer.add_scalar("charts/episodic_return", ep_ret, t + 1)
+            writer.add_scalar("charts/episodic_length", ep_len, t + 1)
+            ep_rng = envs.get_rng_state(env)
+            o, _ = env.reset()
+            ep_ret, ep_len = 0.0, 0
+
+        if t >= args.update_after and t % args.update_every == 0:
+            for j in range(args.update_every):
+                agent.update(rb.sample(args.batch_size), j)
+        t += 1
+        progress.step(t)
+
+        if t % args.steps_per_epoch == 0:
+            epoch = t // args.steps_per_epoch
+            sps = (t - t_epoch_start) / (time.time() - t_epoch)
+            stats = reduce_logs(agent, t)
+            evals = evaluate(agent, test_env, args)
+            row = {"epoch": epoch, "step": t, **evals}
+            for k, v in evals.items():
+                writer.add_scalar(f"eval/{k}", v, t)
+            for k, v in stats.items():
+                writer.add_scalar(k, v, t)
+                row[k.split("/", 1)[1]] = v
+            writer.add_scalar("charts/SPS", sps, t)
+            row.update(SPS=sps, time=elapsed + time.time() - t_start)
+            progress_csv.write(row)
+            writer.flush()
+            progress.epoch(epoch, t, row)
+            t_epoch, t_epoch_start = time.time(), t
+        if t % args.checkpoint_every == 0 or t == args.total_steps or stop:
+            checkpoint()
+        if stop:
+            writer.close()
+            raise RunError(f"stopped by signal {signal.Signals(stop[0]).name} at step {t}; checkpoint written, "
+                           f"continue with the same command plus --resume", EXIT_INTERRUPTED)
+
+    writer.close()
+    atomic_save({"actor": agent.actor.state_dict(), "qf": agent.qf.state_dict(), "config": config},
+                os.path.join(run_dir, "final_model.pt"))
+    print(f"done: {run_dir}", flush=True)
+    return run_dir
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    try:
+        train(args)
+    except RunError as e:
+        print(f"{chr(10) if sys.stdout.isatty() else ''}{ALGO}.py: {e}", file=sys.stderr if e.code else sys.stdout)
+        sys.exit(e.code)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,135 @@
+"""Paper-style learning curves from run directories: one panel per task, one curve per exp name
+(algorithm or variant), the mean over seeds with a +-1 standard deviation band (sample std of the
+per-seed values), x in environment steps. Seeds of unequal length are cut to their common steps.
+Colours as in the paper: SARC red, SAC green, TD3 purple, DDPG blue, delayed SAC orange; variants
+of one algorithm (alpha, 400x300) share its colour in another line style and shade.
+
+    python scripts/plot.py runs                                   # runs/test_return.{png,pdf}
+    python scripts/plot.py runs --metric q_error --envs finger-spin cheetah-run walker-stand
+    python scripts/plot.py runs --algos 'sarc_alpha*' 'sac_alpha*' --out alpha.png
+"""
+import argparse
+import math
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.colors as mcolors  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import FuncFormatter  # noqa: E402
+
+import runs as runlib  # noqa: E402
+
+COLORS = {"sarc": "#d62728", "sac": "#228b22", "td3": "#9932cc", "ddpg": "#1f4fd8", "sac_delayed": "#ff8c00"}
+OTHER_COLORS = ["#555555", "#8c564b", "#17becf", "#bcbd22", "#e377c2"]
+LINESTYLES = ["-", "--", ":", "-.", (0, (5, 1, 1, 1))]
+METRIC_LABELS = {"test_return": "test return", "q_error": "Q-error"}
+
+
+def shade(rgb, k):
+    """Variant k of a colour: k = 0 the colour itself, odd k darker, even k lighter."""
+    if k == 0:
+        return rgb
+    amount, target = 0.2 + 0.1 * ((k - 1) // 2), (0.0 if k % 2 else 1.0)
+    return tuple(c + (target - c) * amount for c in rgb)
+
+
+def styles(exps):
+    """{exp: (colour, linestyle)}: the family's colour; each variant suffix (shared across
+    families, so alpha0.1 looks alike for SARC and SAC) gets its own line style and shade."""
+    variants = sorted({runlib.variant(e) for e in exps if runlib.family(e) and runlib.variant(e)})
+    others = sorted(e for e in exps if runlib.family(e) is None)
+    out = {}
+    for e in exps:
+        fam = runlib.family(e)
+        if fam is None:
+            out[e] = (OTHER_COLORS[others.index(e) % len(OTHER_COLORS)], "-")
+            continue
+        var = runlib.variant(e)
+        k = variants.index(var) + 1 if var else 0
+        out[e] = (shade(mcolors.to_rgb(COLORS[fam]), k), LINESTYLES[k % len(LINESTYLES)])
+    return out
+
+
+def steps_formatter(max_step):
+    if max_step >= 1e6:
+        return FuncFormatter(lambda x, _: f"{x / 1e6:g}M")
+    if max_step >= 1e3:
+        return FuncFormatter(lambda x, _: f"{x / 1e3:g}k")
+    return FuncFormatter(lambda x, _: f"{x:g}")
+
+
+def plot(groups, metric, out_base, cols=3, logy=False, title=None):
+    """Draw the figure; write out_base.png and out_base.pdf; return their paths."""
+    envs, exps = runlib.envs_of(groups), runlib.exps_of(groups)
+    style = styles(exps)
+    cols = min(cols, len(envs))
+    rows = math.ceil(len(envs) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.4 * rows), squeeze=False)
+    for ax in axes.flat[len(envs):]:
+        ax.set_visible(False)
+    for ax, env in zip(axes.flat, envs):
+        max_step = 0
+        for exp in exps:
+            runs = groups.get((env, exp))
+            if not runs:
+                continue
+            steps, values = runlib.align(runs, metric)
+            if len(steps) == 0:
+                print(f"warning: {env} {exp}: the seeds share no step, not drawn", file=sys.stderr)
+                continue
+            mean, std = runlib.mean_std(values)
+            colour, ls = style[exp]
+            ax.plot(steps, mean, color=colour, linestyle=ls, linewidth=1.6,
+                    label=f"{runlib.exp_label(exp)} (n={len(runs)})")
+            ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.18, linewidth=0)
+            max_step = max(max_step, steps[-1])
+        ax.set_title(runlib.env_label(env))
+        ax.xaxis.set_major_formatter(steps_formatter(max_step))
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(METRIC_LABELS.get(metric, metric))
+        if logy:
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    paths = [out_base + ".png", out_base + ".pdf"]
+    os.makedirs(os.path.dirname(os.path.abspath(out_base)), exist_ok=True)
+    fig.savefig(paths[0], dpi=150)
+    fig.savefig(paths[1])
+    plt.close(fig)
+    return paths
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("logdirs", nargs="+", metavar="LOGDIR", help="folders holding run directories (searched recursively)")
+    p.add_argument("--out", help="output file; .png and .pdf are both written (default: FIRST_LOGDIR/METRIC)")
+    p.add_argument("--envs", nargs="+", help="tasks to plot (glob patterns; default: all found)")
+    p.add_argument("--algos", nargs="+", help="exp names to plot (glob patterns, e.g. 'sarc*'; default: all found)")
+    p.add_argument("--metric", default="test_return", help="progress.csv column: test_return, q_error, ...")
+    p.add_argument("--cols", type=int, default=3, help="panels per row")
+    p.add_argument("--logy", action="store_true", help="logarithmic y axis (useful for q_error)")
+    p.add_argument("--title", help="figure title")
+    args = p.parse_args(argv)
+    try:
+        runs = runlib.load_runs(args.logdirs, args.envs, args.algos)
+        if not runs:
+            p.exit(1, f"plot.py: no runs with a progress.csv under {' '.join(args.logdirs)}"
+                      f"{' matching the --envs/--algos given' if args.envs or args.algos else ''}\n")
+        out = args.out or os.path.join(args.logdirs[0], args.metric)
+        base, ext = os.path.splitext(out)
+        paths = plot(runlib.group_runs(runs), args.metric, base if ext.lower() in (".png", ".pdf") else out,
+                     args.cols, args.logy, args.title)
+    except (KeyError, FileNotFoundError) as e:
+        p.exit(1, f"plot.py: {e.args[0]}\n")
+    print("\n".join(paths))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,197 @@
+"""Run directories written by sarc.py, sac.py, td3.py and ddpg.py: finding, loading, grouping
+and aligning them, plus the names and orders used in figures and tables. Shared by plot.py and
+table.py.
+
+A run directory is {logdir}/{env}__{exp_name}__s{seed}/ holding progress.csv, one row per epoch
+with the columns epoch, step, test_return, test_return_std, q_error, ... (DESIGN.md section 4).
+Directories moved aside by the sweep ({name}.stale-{time}) and hidden ones are ignored.
+"""
+import csv
+import fnmatch
+import os
+import re
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+RUN_DIR_RE = re.compile(r"^(?P<env>.+?)__(?P<exp>.+)__s(?P<seed>\d+)$")
+
+# Task order of the paper's Table 1 then Appendix A; other tasks follow alphabetically.
+TASK_ORDER = ["walker-stand", "walker-walk", "finger-spin", "cheetah-run", "reacher-easy", "reacher-hard",
+              "AntBulletEnv-v0", "HalfCheetahBulletEnv-v0", "HopperBulletEnv-v0", "ReacherBulletEnv-v0",
+              "Walker2DBulletEnv-v0"]
+# Algorithm families, matched on the exp name's prefix in this order (sac_delayed before sac),
+# with their display names. Table columns follow the paper: TD3, DDPG, SAC, (delayed SAC), SARC.
+FAMILIES = {"sarc": "SARC", "sac_delayed": "delayed SAC", "sac": "SAC", "td3": "TD3", "ddpg": "DDPG"}
+COLUMN_ORDER = ["td3", "ddpg", "sac", "sac_delayed", "sarc"]
+
+
+@dataclass
+class Run:
+    """One run directory and its progress.csv as float columns."""
+    env: str
+    exp: str
+    seed: int
+    path: str
+    data: dict
+
+    @property
+    def steps(self):
+        return self.data["step"]
+
+    def column(self, metric):
+        if metric not in self.data:
+            raise KeyError(f"{self.path}/progress.csv has no column {metric!r} "
+                           f"(it has: {', '.join(self.data)})")
+        return self.data[metric]
+
+
+def read_progress(path):
+    """progress.csv as {column: float array}; empty or non-numeric cells are NaN."""
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        rows = [r for r in reader if r]
+    if not header:
+        return {}
+
+    def num(text):
+        try:
+            return float(text)
+        except ValueError:
+            return float("nan")
+    return {name: np.array([num(r[i]) if i < len(r) else np.nan for r in rows], dtype=float)
+            for i, name in enumerate(header)}
+
+
+def find_run_dirs(logdirs):
+    """Run directories (matching {env}__{exp}__s{seed}, with a progress.csv) under logdirs."""
+    found = []
+    for logdir in logdirs:
+        if not os.path.isdir(logdir):
+            raise FileNotFoundError(f"no directory {logdir}")
+        for root, dirs, files in os.walk(logdir):
+            dirs[:] = sorted(d for d in dirs if not d.startswith(".") and ".stale-" not in d)
+            if RUN_DIR_RE.match(os.path.basename(root)) and "progress.csv" in files:
+                found.append(root)
+                dirs[:] = []
+    return found
+
+
+def _matches(name, patterns):
+    return patterns is None or any(fnmatch.fnmatchcase(name, p) for p in patterns)
+
+
+def load_runs(logdirs, envs=None, exps=None):
+    """Load every run under logdirs whose env and exp name match the given glob patterns (None:
+    all). Runs without any epoch are skipped with a warning; of two runs with the same env, exp
+    name and seed (e.g. in two logdirs) the first is kept."""
+    runs, seen = [], {}
+    for path in find_run_dirs(logdirs):
+        m = RUN_DIR_RE.match(os.path.basename(path))
+        env, exp, seed = m["env"], m["exp"], int(m["seed"])
+        if not (_matches(env, envs) and _matches(exp, exps)):
+            continue
+        data = read_progress(os.path.join(path, "progress.csv"))
+        if "step" not in data or len(data["step"]) == 0:
+            print(f"warning: {path}: progress.csv has no epoch yet, skipped", file=sys.stderr)
+            continue
+        key = (env, exp, seed)
+        if key in seen:
+            print(f"warning: {path} duplicates {seen[key]}, skipped", file=sys.stderr)
+            continue
+        seen[key] = path
+        runs.append(Run(env, exp, seed, path, data))
+    return runs
+
+
+def group_runs(runs):
+    """{(env, exp): [runs sorted by seed]}, in task then column order."""
+    groups = {}
+    for r in sorted(runs, key=lambda r: (env_key(r.env), exp_key(r.exp), r.seed)):
+        groups.setdefault((r.env, r.exp), []).append(r)
+    return groups
+
+
+def envs_of(groups):
+    return sorted({env for env, _ in groups}, key=env_key)
+
+
+def exps_of(groups):
+    return sorted({exp for _, exp in groups}, key=exp_key)
+
+
+def align(runs, metric):
+    """(steps, values[seed, step]) over the steps every run has: runs of unequal length are cut
+    to their common steps."""
+    common = runs[0].steps
+    for r in runs[1:]:
+        common = np.intersect1d(common, r.steps)
+    common = np.unique(common)
+    values = np.empty((len(runs), len(common)))
+    for i, r in enumerate(runs):
+        col = r.column(metric)
+        index = {s: j for j, s in enumerate(r.steps)}  # the last row wins if a step repeats
+        values[i] = [col[index[s]] for s in common]
+    return common, values
+
+
+def final_values(runs, metric):
+    """(values, steps): each run's last-epoch value of metric and the step it was logged at."""
+    return (np.array([r.column(metric)[-1] for r in runs]),
+            np.array([r.steps[-1] for r in runs]))
+
+
+def mean_std(values, axis=0):
+    """Mean and sample standard deviation (ddof=1; 0 for a single seed) over axis."""
+    values = np.asarray(values, dtype=float)
+    n = values.shape[axis]
+    std = values.std(axis=axis, ddof=1) if n > 1 else np.zeros_like(values.mean(axis=axis))
+    return values.mean(axis=axis), std
+
+
+# ---- names and orders ------------------------------------------------------------------------
+def family(exp):
+    """The algorithm family of an exp name (sarc, sac_delayed, sac, td3, ddpg) or None."""
+    for fam in FAMILIES:
+        if exp == fam or exp.startswith(fam + "_") or exp.startswith(fam + "-"):
+            return fam
+    return None
+
+
+def variant(exp):
+    """The part of an exp name after its family ('' for the plain algorithm)."""
+    fam = family(exp)
+    return exp if fam is None else exp[len(fam):].lstrip("_-")
+
+
+def exp_label(exp):
+    """Display name: sarc -> SARC, sac_delayed -> delayed SAC, sarc_alpha0.1 -> SARC α=0.1,
+    sac_400x300 -> SAC 400×300; unknown names stay as they are."""
+    fam = family(exp)
+    if fam is None:
+        return exp
+    var = variant(exp)
+    var = re.sub(r"^alpha([0-9.]+)$", r"α=\1", var)
+    var = re.sub(r"^(\d+)x(\d+)$", r"\1×\2", var)
+    return f"{FAMILIES[fam]} {var}".strip()
+
+
+def is_dmc(env):
+    """DeepMind Control Suite tasks are named domain-task (walker-walk, ball_in_cup-catch)."""
+    return re.fullmatch(r"[a-z_]+-[a-z_]+", env) is not None
+
+
+def env_label(env):
+    """walker-stand -> Walker-Stand; other ids stay as they are."""
+    return "-".join(p.capitalize() for p in env.split("-")) if is_dmc(env) else env
+
+
+def env_key(env):
+    return (TASK_ORDER.index(env), "") if env in TASK_ORDER else (len(TASK_ORDER), env)
+
+
+def exp_key(exp):
+    fam = family(exp)
+    return (COLUMN_ORDER.index(fam) if fam else len(COLUMN_ORDER), fam or exp, variant(exp))

@@ -1,0 +1,52 @@
+"""Statistics for comparing algorithms over seeds, with numpy and scipy only (no rliable):
+Welch's t-test, a bootstrap interval of a difference of means, and the interquartile mean (IQM)
+of normalised scores across tasks with a stratified bootstrap interval (the estimator and the
+bootstrap of Agarwal et al. 2021, "Deep RL at the edge of the statistical precipice", which
+rliable implements)."""
+import numpy as np
+from scipy import stats as _stats
+
+N_BOOT = 10_000
+
+
+def welch(a, b):
+    """Welch's t-test of mean(a) != mean(b) (unequal variances): (t, two-sided p); NaNs when a
+    group has fewer than 2 values or both have zero variance."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if len(a) < 2 or len(b) < 2 or (a.std() == 0 and b.std() == 0):
+        return float("nan"), float("nan")
+    res = _stats.ttest_ind(a, b, equal_var=False)
+    return float(res.statistic), float(res.pvalue)
+
+
+def bootstrap_diff_ci(a, b, n_boot=N_BOOT, conf=0.95, seed=0):
+    """Percentile bootstrap interval of mean(a) - mean(b), resampling each group's seeds."""
+    rng = np.random.default_rng(seed)
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ma = a[rng.integers(0, len(a), (n_boot, len(a)))].mean(axis=1)
+    mb = b[rng.integers(0, len(b), (n_boot, len(b)))].mean(axis=1)
+    lo, hi = np.percentile(ma - mb, [50 * (1 - conf), 50 * (1 + conf)])
+    return float(lo), float(hi)
+
+
+def iqm(x):
+    """Interquartile mean: the mean of the middle 50% (25% cut from each end, as rliable)."""
+    return float(_stats.trim_mean(np.ravel(np.asarray(x, float)), 0.25))
+
+
+def iqm_ci(scores_per_task, n_boot=N_BOOT, conf=0.95, seed=0):
+    """IQM over all (task, seed) scores and its stratified bootstrap interval: each bootstrap
+    sample resamples the seeds within every task. scores_per_task: list of 1-D arrays."""
+    rng = np.random.default_rng(seed)
+    point = iqm(np.concatenate(scores_per_task))
+    samples = np.concatenate([s[rng.integers(0, len(s), (n_boot, len(s)))]
+                              for s in map(np.asarray, scores_per_task)], axis=1)
+    boot = _stats.trim_mean(samples, 0.25, axis=1)
+    lo, hi = np.percentile(boot, [50 * (1 - conf), 50 * (1 + conf)])
+    return point, float(lo), float(hi)
+
+
+def normalise(values, lo, hi):
+    """Scale values so that lo -> 0 and hi -> 1 (all 0 when hi == lo)."""
+    values = np.asarray(values, float)
+    return np.zeros_like(values) if hi == lo else (values - lo) / (hi - lo)

@@ -1,0 +1,256 @@
+"""The final test return (last epoch of each run; mean ± sample std over seeds, and the number of
+seeds n) per task and algorithm, best mean per row in bold, as in the paper's Table 1.
+
+    python scripts/table.py runs                      # markdown
+    python scripts/table.py runs --paper --stats      # + the paper's numbers, + significance
+    python scripts/table.py runs --format latex --out table1.tex
+
+--paper adds, beside each of our columns that the paper reports, the paper's own number (Table 1,
+Appendix A Table 2; its bold kept). --stats adds, per task, SARC vs SAC (and each SARC variant vs
+the SAC variant of the same name, e.g. sarc_alpha0.1 vs sac_alpha0.1): the difference of means, its
+95% percentile bootstrap interval (seeds resampled), Welch's t-test; and across tasks the
+interquartile mean (IQM) of normalised final returns with a 95% stratified bootstrap interval
+(numpy/scipy; the estimator rliable uses).
+"""
+import argparse
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+import paper_results
+import runs as runlib
+import stats
+
+
+@dataclass
+class Cell:
+    """Final values of one (task, exp name) over its seeds."""
+    values: np.ndarray
+    steps: np.ndarray
+
+    @property
+    def n(self):
+        return len(self.values)
+
+    @property
+    def mean(self):
+        return runlib.mean_std(self.values)[0]
+
+    @property
+    def std(self):
+        return runlib.mean_std(self.values)[1]
+
+    @property
+    def uneven(self):
+        return self.steps.min() != self.steps.max()
+
+
+def summarise(groups, metric):
+    """{(env, exp): Cell} of final values."""
+    return {key: Cell(*runlib.final_values(runs, metric)) for key, runs in groups.items()}
+
+
+def best(cells, lower_is_better=False):
+    """The exp names with the best mean among cells {exp: Cell} (ties all count)."""
+    means = {exp: c.mean for exp, c in cells.items() if np.isfinite(c.mean)}
+    if not means:
+        return set()
+    target = (min if lower_is_better else max)(means.values())
+    return {exp for exp, m in means.items() if m == target}
+
+
+def fmt_num(x, digits=1):
+    return "–" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def fmt_p(p):
+    if not np.isfinite(p):
+        return "–"
+    return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
+
+
+class Markdown:
+    def bold(self, s):
+        return f"**{s}**"
+
+    def note(self, s):
+        return s
+
+    def text(self, s):
+        return s
+
+    def table(self, caption, header, rows, notes=()):
+        """caption, header and notes are plain text; rows are cells already formatted."""
+        align = ["---"] + ["---:"] * (len(header) - 1)
+        lines = [f"**{caption}**", "", "| " + " | ".join(header) + " |", "|" + "|".join(align) + "|"]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        return "\n".join(lines + ([""] + list(notes) if notes else []))
+
+
+class Latex:
+    REPLACE = {"\\": r"\textbackslash{}", "_": r"\_", "%": r"\%", "&": r"\&", "#": r"\#",
+               "±": r"$\pm$", "α": r"$\alpha$", "×": r"$\times$", "−": "$-$", "–": "--", "†": r"$^\dagger$"}
+
+    def bold(self, s):
+        return rf"\textbf{{{s}}}"
+
+    def note(self, s):
+        return f"% {self.text(s)}"
+
+    def text(self, s):
+        return "".join(self.REPLACE.get(ch, ch) for ch in s)
+
+    def table(self, caption, header, rows, notes=()):
+        """caption, header and notes are plain text; rows are cells already formatted."""
+        lines = [f"% {self.text(caption)}", r"\begin{tabular}{l" + "r" * (len(header) - 1) + "}", r"\toprule",
+                 " & ".join(rf"\textbf{{{self.text(h)}}}" for h in header) + r" \\", r"\midrule"]
+        lines += [" & ".join(r) + r" \\" for r in rows]
+        lines += [r"\bottomrule", r"\end{tabular}"] + [f"% {self.text(n)}" for n in notes]
+        return "\n".join(lines)
+
+
+def results_table(cells, envs, exps, out, metric, paper):
+    """The main table: one row per task, a column per exp name (+ the paper's where it has one)."""
+    lower = metric == "q_error"
+    paper_cols = [e for e in exps if paper and any(paper_results.paper_value(env, e) is not None for env in envs)]
+    header = ["Task"]
+    for e in exps:
+        header.append(runlib.exp_label(e))
+        if e in paper_cols:
+            header.append(runlib.exp_label(e) + " (paper)")
+    rows, uneven = [], False
+    for env in envs:
+        row_cells = {e: cells[(env, e)] for e in exps if (env, e) in cells}
+        winners = best(row_cells, lower)
+        row = [out.text(runlib.env_label(env))]
+        for e in exps:
+            c = row_cells.get(e)
+            if c is None:
+                row.append("–")
+            else:
+                s = out.text(f"{fmt_num(c.mean)} ± {fmt_num(c.std)}")
+                s = out.bold(s) if e in winners else s
+                mark = out.text("†") if c.uneven else ""
+                uneven |= c.uneven
+                row.append(f"{s} ({c.n}){mark}")
+            if e in paper_cols:
+                v = paper_results.paper_value(env, e)
+                s = fmt_num(v, 2)
+                row.append(out.bold(s) if v is not None and e in paper_results.BOLD.get(env, ()) else s)
+        rows.append(row)
+    all_steps = np.concatenate([c.steps for c in cells.values()])
+    at = (f"at step {int(all_steps[0]):,}" if all_steps.min() == all_steps.max()
+          else f"at each run's last epoch (steps {int(all_steps.min()):,}–{int(all_steps.max()):,})")
+    caption = (f"Final {metric} {at}: mean ± std over seeds (n seeds); best mean per row in bold"
+               + ("; paper: its Table 1 / Appendix A, bold as printed" if paper_cols else ""))
+    notes = ["† these seeds ended at different steps; each seed's last epoch is used"] if uneven else []
+    return out.table(caption, header, rows, notes)
+
+
+def comparison_pairs(exps, compare):
+    """[(a, b)]: --compare A B, else every sarc* exp name with its sac* counterpart."""
+    if compare:
+        return [tuple(compare)]
+    return [(e, "sac" + e[len("sarc"):]) for e in exps
+            if runlib.family(e) == "sarc" and "sac" + e[len("sarc"):] in exps]
+
+
+def stats_tables(cells, envs, exps, out, metric, compare, n_boot):
+    parts = []
+    for a, b in comparison_pairs(exps, compare):
+        rows = []
+        for env in envs:
+            if (env, a) not in cells or (env, b) not in cells:
+                continue
+            ca, cb = cells[(env, a)], cells[(env, b)]
+            t, p = stats.welch(ca.values, cb.values)
+            lo, hi = stats.bootstrap_diff_ci(ca.values, cb.values, n_boot)
+            rows.append([out.text(runlib.env_label(env)), fmt_num(ca.mean - cb.mean),
+                         out.text(f"[{fmt_num(lo)}, {fmt_num(hi)}]"), fmt_num(t, 2), fmt_p(p), f"{ca.n} / {cb.n}"])
+        la, lb = runlib.exp_label(a), runlib.exp_label(b)
+        if not rows:
+            parts.append(out.note(f"(no task has runs of both {la} and {lb} to compare)"))
+        else:
+            parts.append(out.table(
+                f"{la} vs {lb}: final {metric}, difference of means, 95% bootstrap interval "
+                f"({n_boot} resamples of the seeds), Welch's t-test",
+                ["Task", f"{la} − {lb}", "95% CI", "t", "p", "n"], rows))
+    # IQM across tasks of normalised scores
+    rows, rule = [], []
+    lohi = {}
+    for env in envs:
+        if runlib.is_dmc(env):
+            lohi[env] = (0.0, 1000.0)
+        else:
+            allv = np.concatenate([cells[(env, e)].values for e in exps if (env, e) in cells])
+            lohi[env] = (float(allv.min()), float(allv.max()))
+    for e in exps:
+        per_task = [stats.normalise(cells[(env, e)].values, *lohi[env]) for env in envs if (env, e) in cells]
+        point, lo, hi = stats.iqm_ci(per_task, n_boot)
+        rows.append([out.text(runlib.exp_label(e)), fmt_num(point, 3), out.text(f"[{fmt_num(lo, 3)}, {fmt_num(hi, 3)}]"),
+                     str(len(per_task)), str(sum(len(s) for s in per_task))])
+    if any(runlib.is_dmc(env) for env in envs):
+        rule.append("DMC tasks: return / 1000")
+    if any(not runlib.is_dmc(env) for env in envs):
+        rule.append("other tasks: min–max over all runs of the task in this table")
+    parts.append(out.table(
+        f"Interquartile mean of normalised final {metric} across tasks and seeds "
+        f"({'; '.join(rule)}); 95% stratified bootstrap interval ({n_boot} resamples)",
+        ["Algorithm", "IQM", "95% CI", "tasks", "runs"], rows))
+    return "\n\n".join(parts)
+
+
+def paper_only(out):
+    """The paper's tables alone (when there are no runs yet)."""
+    parts = []
+    for name, table in (("Table 1 (DMC)", paper_results.TABLE1), ("Appendix A, Table 2 (PyBullet)", paper_results.APPENDIX_A)):
+        exps = sorted({e for v in table.values() for e in v}, key=runlib.exp_key)
+        rows = [[out.text(runlib.env_label(env))] +
+                [out.bold(fmt_num(v[e], 2)) if e in paper_results.BOLD[env] else fmt_num(v[e], 2) for e in exps]
+                for env, v in table.items()]
+        parts.append(out.table(f"The paper's {name}: average test return after 2M steps, 5 seeds",
+                               ["Task"] + [runlib.exp_label(e) for e in exps], rows))
+    return "\n\n".join(parts)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("logdirs", nargs="+", metavar="LOGDIR", help="folders holding run directories (searched recursively)")
+    p.add_argument("--format", choices=["markdown", "latex"], default="markdown")
+    p.add_argument("--paper", action="store_true", help="add the paper's numbers (Table 1, Appendix A)")
+    p.add_argument("--stats", action="store_true", help="add Welch tests, bootstrap intervals and the IQM")
+    p.add_argument("--envs", nargs="+", help="tasks (glob patterns; default: all found)")
+    p.add_argument("--algos", nargs="+", help="exp names (glob patterns; default: all found)")
+    p.add_argument("--metric", default="test_return", help="progress.csv column (q_error: lower is better)")
+    p.add_argument("--compare", nargs=2, metavar=("A", "B"), help="exp names to test against each other (default: sarc* vs sac*)")
+    p.add_argument("--bootstrap", type=int, default=stats.N_BOOT, help="bootstrap resamples")
+    p.add_argument("--out", help="write to this file instead of stdout")
+    args = p.parse_args(argv)
+    out = Markdown() if args.format == "markdown" else Latex()
+    try:
+        runs = runlib.load_runs(args.logdirs, args.envs, args.algos)
+        if not runs and not args.paper:
+            p.exit(1, f"table.py: no runs with a progress.csv under {' '.join(args.logdirs)}\n")
+        if runs:
+            groups = runlib.group_runs(runs)
+            envs, exps = runlib.envs_of(groups), runlib.exps_of(groups)
+            cells = summarise(groups, args.metric)
+            text = results_table(cells, envs, exps, out, args.metric, args.paper)
+            if args.stats:
+                text += "\n\n" + stats_tables(cells, envs, exps, out, args.metric, args.compare, args.bootstrap)
+        else:
+            text = paper_only(out)
+    except (KeyError, FileNotFoundError) as e:
+        p.exit(1, f"table.py: {e.args[0]}\n")
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+        print(args.out)
+    else:
+        sys.stdout.write(text + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,186 @@
+"""Crash-safe runs: exact --resume after kill -9 or SIGTERM, corrupt checkpoints, bad input."""
+import errno
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+import torch
+
+import sac
+import sarc
+from helpers import ROOT, read_progress, run_dir, run_script, script_cmd
+
+ENV = "walker-stand"
+# Checkpoints every 200 steps while a 1000-step DMC episode is in flight: resuming must replay it.
+ARGS = ["--env", ENV, "--total-steps", "800", "--steps-per-epoch", "200", "--start-steps", "100",
+        "--update-after", "100", "--update-every", "50", "--eval-episodes", "1", "--batch-size", "32",
+        "--checkpoint-every", "200"]
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    """The uninterrupted reference run."""
+    logdir = tmp_path_factory.mktemp("full")
+    run_script("sarc.py", logdir, *ARGS)
+    return read_progress(run_dir(logdir, ENV, "sarc"))
+
+
+def start(logdir, *extra):
+    return subprocess.Popen(script_cmd("sarc.py", logdir, *ARGS, *extra), cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for(path, proc, timeout=300):
+    t0 = time.time()
+    while not os.path.exists(path):
+        assert proc.poll() is None, "the run ended before the file appeared"
+        assert time.time() - t0 < timeout
+        time.sleep(0.05)
+
+
+def test_kill_9_after_second_checkpoint_then_resume_equals_uninterrupted(tmp_path, full_run):
+    proc = start(tmp_path)
+    path = run_dir(tmp_path, ENV, "sarc")
+    wait_for(os.path.join(path, "checkpoint.prev.pt"), proc)  # the second checkpoint replaced the first
+    proc.kill()
+    assert proc.wait() == -signal.SIGKILL
+    assert not os.path.exists(os.path.join(path, "final_model.pt"))
+    p = run_script("sarc.py", tmp_path, *ARGS, "--resume")
+    assert "resumed" in p.stdout
+    assert read_progress(path) == full_run
+
+
+def test_sigterm_checkpoints_exits_75_and_resumes_exactly(tmp_path, full_run):
+    proc = start(tmp_path)
+    path = run_dir(tmp_path, ENV, "sarc")
+    wait_for(os.path.join(path, "checkpoint.pt"), proc)
+    time.sleep(0.5)  # stop in the middle of an epoch and of an episode
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == sac.EXIT_INTERRUPTED, err
+    assert "SIGTERM" in err and "--resume" in err and "Traceback" not in err
+    stopped_at = torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)["t"]
+    assert 200 <= stopped_at < 800
+    run_script("sarc.py", tmp_path, *ARGS, "--resume")
+    assert read_progress(path) == full_run
+
+
+@pytest.fixture
+def finished(tmp_path):
+    """A short completed run with two checkpoints on disk (current and previous)."""
+    args = ["--env", "Pendulum-v1", "--total-steps", "400", "--steps-per-epoch", "200", "--start-steps", "100",
+            "--update-after", "100", "--eval-episodes", "1", "--checkpoint-every", "200", "--batch-size", "16"]
+    run_script("sarc.py", tmp_path, *args)
+    return tmp_path, run_dir(tmp_path, "Pendulum-v1", "sarc"), args
+
+
+def test_truncated_checkpoint_falls_back_to_previous(finished):
+    logdir, path, args = finished
+    os.remove(os.path.join(path, "final_model.pt"))
+    ckpt = os.path.join(path, "checkpoint.pt")
+    with open(ckpt, "r+b") as f:
+        f.truncate(os.path.getsize(ckpt) // 2)
+    p = run_script("sarc.py", logdir, *args, "--resume")
+    assert "checkpoint.pt is unreadable" in p.stderr and "checkpoint.prev.pt (step 200)" in p.stderr
+    assert "resumed" in p.stdout and os.path.exists(os.path.join(path, "final_model.pt"))
+    assert [r["step"] for r in read_progress(path)] == [200, 400]
+
+
+def test_all_checkpoints_corrupt_is_refused(finished):
+    logdir, path, args = finished
+    for name in ("checkpoint.pt", "checkpoint.prev.pt"):
+        with open(os.path.join(path, name), "wb") as f:
+            f.write(b"garbage")
+    p = run_script("sarc.py", logdir, *args, "--resume", check=False)
+    assert p.returncode == 2 and "no usable checkpoint" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_resume_with_mismatched_flags_or_algorithm_is_refused(finished):
+    logdir, path, args = finished
+    before = open(os.path.join(path, "progress.csv")).read()
+    p = run_script("sarc.py", logdir, *args, "--resume", "--kappa", "1", check=False)
+    assert p.returncode == 2 and "--kappa 2.0 (checkpoint) vs 1.0" in p.stderr
+    p = run_script("sac.py", logdir, *args, "--resume", "--exp-name", "sarc", check=False)
+    assert p.returncode == 2 and "written by sarc.py" in p.stderr
+    assert open(os.path.join(path, "progress.csv")).read() == before
+
+
+BAD_INPUT = [
+    (["--env", "walker-wlak"], "unknown environment 'walker-wlak'. Closest names: walker-walk"),
+    (["--total-steps", "0"], "--total-steps: must be > 0"),
+    (["--steps-per-epoch", "-5"], "--steps-per-epoch: must be > 0"),
+    (["--batch-size", "0"], "--batch-size: must be > 0"),
+    (["--buffer-size", "-1"], "--buffer-size: must be > 0"),
+    (["--kappa", "-0.5"], "--kappa: must be >= 0"),
+    (["--gamma", "1.5"], "--gamma: must be in [0, 1]"),
+    (["--batch-size", "many"], "expected int, got 'many'"),
+    (["--update-every", "5", "--policy-delay", "2"], "--update-every must be a multiple of --policy-delay"),
+    (["--resume"], "no usable checkpoint"),
+]
+
+
+@pytest.mark.parametrize("flags,message", BAD_INPUT)
+def test_bad_input_one_line_exit_2(tmp_path, capsys, flags, message):
+    """Through main(), the code path of the command line."""
+    with pytest.raises(SystemExit) as e:
+        sarc.main(["--logdir", str(tmp_path), "--env", "Pendulum-v1", *flags])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and message in err
+    assert len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("flags,message", [BAD_INPUT[0], BAD_INPUT[1], BAD_INPUT[-1]])
+def test_bad_input_as_a_user_runs_it(tmp_path, flags, message):
+    p = run_script("sarc.py", tmp_path, "--env", "Pendulum-v1", *flags, check=False)
+    assert p.returncode == 2 and message in p.stderr and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+def test_nonfinite_loss_stops_with_step_and_keeps_last_checkpoint(tmp_path, monkeypatch):
+    real_sample = sarc.ReplayBuffer.sample
+    calls = []
+
+    def poisoned(self, n):  # the 130th minibatch carries a NaN reward
+        calls.append(1)
+        o, a, r, o2, d = real_sample(self, n)
+        return o, a, (r * float("nan") if len(calls) == 130 else r), o2, d
+
+    monkeypatch.setattr(sarc.ReplayBuffer, "sample", poisoned)
+    args = sarc.parse_args(["--logdir", str(tmp_path), "--env", "Pendulum-v1", "--total-steps", "600",
+                            "--steps-per-epoch", "200", "--start-steps", "50", "--update-after", "50",
+                            "--checkpoint-every", "100", "--eval-episodes", "0", "--batch-size", "16"])
+    with pytest.raises(sarc.RunError) as e:
+        sarc.train(args)
+    assert e.value.code == sac.EXIT_NON_FINITE
+    assert "non-finite losses/qf_loss (nan) at gradient step 130" in str(e.value)
+    ckpt = torch.load(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sarc"), "checkpoint.pt"), weights_only=False)
+    assert ckpt["t"] == 100 and ckpt["agent"]["n_updates"] == 100  # updates at t=50 and t=100 only
+    assert all(torch.isfinite(p).all() for p in ckpt["agent"]["qf"].values())
+
+
+def test_disk_full_while_checkpointing_keeps_previous(tmp_path, monkeypatch):
+    real_save = torch.save
+    saves = []
+
+    def full_disk(obj, f, *a, **k):
+        saves.append(1)
+        if len(saves) == 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_save(obj, f, *a, **k)
+
+    monkeypatch.setattr(torch, "save", full_disk)
+    flags = ["--logdir", str(tmp_path), "--env", "Pendulum-v1", "--total-steps", "400", "--steps-per-epoch", "200",
+             "--start-steps", "50", "--update-after", "50", "--checkpoint-every", "100", "--eval-episodes", "0",
+             "--batch-size", "16"]
+    with pytest.raises(sac.RunError) as e:
+        sac.train(sac.parse_args(flags))
+    assert e.value.code == sac.EXIT_CHECKPOINT_FAILED and "No space left on device" in str(e.value)
+    assert "at step 200" in str(e.value)
+    path = run_dir(tmp_path, "Pendulum-v1", "sac")
+    assert sorted(f for f in os.listdir(path) if f.startswith("checkpoint")) == ["checkpoint.pt"]
+    assert torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)["t"] == 100
+    monkeypatch.setattr(torch, "save", real_save)  # space freed: the run continues from step 100
+    sac.train(sac.parse_args([*flags, "--resume"]))
+    assert [r["step"] for r in read_progress(path)] == [200, 400]

@@ -1,0 +1,469 @@
+"""Tests of the experiment tooling (issue 6): scripts/sweep.sh and slurm_sweep.sh (with the
+stand-in algorithm tests/fake_algo.py, and once with the real sac.py/sarc.py), the presets'
+expansion, and plot.py / table.py on synthetic run directories with known values. The test of a
+real Slurm is scripts/slurm_test.sh (it starts daemons; .ci/run calls it)."""
+import contextlib
+import io
+import math
+import os
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPTS = ROOT / "scripts"
+sys.path.insert(0, str(SCRIPTS))
+
+import plot  # noqa: E402
+import runs as runlib  # noqa: E402
+import stats  # noqa: E402
+import table  # noqa: E402
+
+DMC6 = ["walker-stand", "walker-walk", "finger-spin", "cheetah-run", "reacher-easy", "reacher-hard"]
+BULLET5 = ["AntBulletEnv-v0", "HalfCheetahBulletEnv-v0", "HopperBulletEnv-v0", "ReacherBulletEnv-v0",
+           "Walker2DBulletEnv-v0"]
+SEEDS = range(5)
+# The paper's experiments (DESIGN.md section 6), written out independently of presets.sh:
+# preset: (tasks, {exp name: (script, flags)}).
+PAPER_EXPERIMENTS = {
+    "table1": (DMC6, {"sarc": ("sarc", []), "sac": ("sac", []), "td3": ("td3", []), "ddpg": ("ddpg", [])}),
+    "pybullet": (BULLET5, {"sarc": ("sarc", []), "sac": ("sac", [])}),
+    "delayed": (["finger-spin", "cheetah-run", "walker-stand"],
+                {"sarc": ("sarc", []), "sac": ("sac", []), "sac_delayed": ("sac", ["--policy-delay", "2"])}),
+    "alpha": (["finger-spin", "walker-stand", "walker-walk"],
+              {f"{a}_alpha{v}": (a, ["--alpha", v]) for a in ("sarc", "sac") for v in ("0.1", "0.4")}),
+    "qerror": (["finger-spin", "cheetah-run", "walker-stand"], {"sarc": ("sarc", []), "sac": ("sac", [])}),
+    "net400300": (DMC6 + BULLET5, {f"{a}_400x300": (a, ["--hidden-sizes", "400", "300"]) for a in ("sarc", "sac")}),
+}
+PAPER_COUNTS = {"table1": 120, "pybullet": 50, "delayed": 45, "alpha": 60, "qerror": 30, "net400300": 110}
+
+
+# ---- helpers ---------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def fake_dir(tmp_path_factory):
+    """A folder with sarc.py, sac.py, td3.py, ddpg.py linked to the stand-in algorithm."""
+    d = tmp_path_factory.mktemp("fake_algos")
+    for algo in ("sarc", "sac", "td3", "ddpg"):
+        (d / f"{algo}.py").symlink_to(ROOT / "tests" / "fake_algo.py")
+    return d
+
+
+def sh(script, *args, cwd, scripts_dir=None, timeout=120, **popen):
+    """Run scripts/SCRIPT with bash; SARC_SCRIPTS_DIR=scripts_dir when given."""
+    env = dict(os.environ, PYTHON=sys.executable)
+    env.pop("OMP_NUM_THREADS", None)
+    if scripts_dir is not None:
+        env["SARC_SCRIPTS_DIR"] = str(scripts_dir)
+    cmd = ["bash", str(SCRIPTS / script), *map(str, args)]
+    if popen:
+        return subprocess.Popen(cmd, cwd=cwd, env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    return subprocess.run(cmd, cwd=cwd, env=env, text=True, capture_output=True, timeout=timeout)
+
+
+def commands(stdout):
+    """The run commands a --dry-run printed (comment lines left out), split into words."""
+    return [shlex.split(line) for line in stdout.splitlines() if line.strip() and not line.startswith("#")]
+
+
+def flag(words, name):
+    return words[words.index(name) + 1]
+
+
+def invocations(run_dir):
+    return (Path(run_dir) / "invocations.txt").read_text().split("\n")[:-1]
+
+
+def write_run(logdir, env, exp, seed, returns, steps=None, q_error=None):
+    """A synthetic run directory whose progress.csv has the given test returns per epoch."""
+    d = Path(logdir) / f"{env}__{exp}__s{seed}"
+    d.mkdir(parents=True)
+    steps = steps or [4000 * (i + 1) for i in range(len(returns))]
+    q_error = q_error or [100.0 / (i + 1) for i in range(len(returns))]
+    lines = ["epoch,step,test_return,test_return_std,q_error,qf_loss,time"]
+    lines += [f"{i + 1},{s},{r},1.5,{q},0.1,{i}" for i, (s, r, q) in enumerate(zip(steps, returns, q_error))]
+    (d / "progress.csv").write_text("\n".join(lines) + "\n")
+    return d
+
+
+def md_row(text, first_cell):
+    return next(line for line in text.splitlines() if line.startswith(f"| {first_cell} |"))
+
+
+def md_cells(line):
+    return [c.strip() for c in line.strip().strip("|").split("|")]
+
+
+# ---- presets and the run list -----------------------------------------------------------------
+@pytest.mark.parametrize("preset", list(PAPER_EXPERIMENTS))
+def test_preset_dry_run_expands_to_the_papers_runs(preset, fake_dir, tmp_path):
+    r = sh("sweep.sh", "--preset", preset, "--dry-run", "--logdir", "runs", cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 0, r.stderr
+    cmds = commands(r.stdout)
+    assert len(cmds) == PAPER_COUNTS[preset]
+    tasks, variants = PAPER_EXPERIMENTS[preset]
+    got = {}
+    for w in cmds:
+        assert w[0] == sys.executable
+        key = (flag(w, "--env"), flag(w, "--exp-name"), int(flag(w, "--seed")))
+        got[key] = w
+        assert flag(w, "--total-steps") == "2000000" and flag(w, "--logdir") == "runs"
+    assert set(got) == {(t, e, s) for t in tasks for e in variants for s in SEEDS}
+    for (task, exp, seed), w in got.items():
+        script, flags = variants[exp]
+        assert Path(w[1]) == fake_dir / f"{script}.py"
+        if flags:
+            i = w.index(flags[0])
+            assert w[i:i + len(flags)] == flags
+        if "--policy-delay" not in flags:
+            assert "--policy-delay" not in w
+    assert not (tmp_path / "runs").exists(), "a dry run must not create anything"
+
+
+def test_dry_run_options_and_errors(fake_dir, tmp_path):
+    r = sh("sweep.sh", "--algos", "sarc sac", "--envs", "walker-stand", "--seeds", "0 1", "--dry-run",
+           "--", "--total-steps", "300", "--alpha", "0.3", cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 0, r.stderr
+    cmds = commands(r.stdout)
+    assert [(Path(w[1]).name, flag(w, "--seed")) for w in cmds] == [
+        ("sarc.py", "0"), ("sac.py", "0"), ("sarc.py", "1"), ("sac.py", "1")]
+    assert all(w[-4:] == ["--total-steps", "300", "--alpha", "0.3"] for w in cmds)
+    # the user's flags come after the preset's, so they override it (argparse: last one wins)
+    r = sh("sweep.sh", "--preset", "table1", "--dry-run", "--", "--total-steps", "1000", cwd=tmp_path, scripts_dir=fake_dir)
+    w = commands(r.stdout)[0]
+    assert w.index("2000000") < len(w) - 1 and w[-2:] == ["--total-steps", "1000"]
+    # presets share identical runs: table1 + qerror is table1; table1 + delayed adds delayed SAC
+    for presets, n in (("table1 qerror", 120), ("table1 delayed", 135)):
+        r = sh("sweep.sh", "--preset", presets, "--dry-run", cwd=tmp_path, scripts_dir=fake_dir)
+        assert r.returncode == 0 and len(commands(r.stdout)) == n, r.stderr
+    # --algos filters a preset by script or exp name; --envs and --seeds replace its lists
+    r = sh("sweep.sh", "--preset", "delayed", "--algos", "sac", "--envs", "walker-walk", "--seeds", "3", "--dry-run",
+           cwd=tmp_path, scripts_dir=fake_dir)
+    assert sorted(flag(w, "--exp-name") for w in commands(r.stdout)) == ["sac", "sac_delayed"]
+    r = sh("sweep.sh", "--preset", "alpha", "--algos", "sarc_alpha0.4", "--dry-run", cwd=tmp_path, scripts_dir=fake_dir)
+    assert len(commands(r.stdout)) == 15
+    r = sh("sweep.sh", "--preset", "table1", "--dry-run", "--sps", "100", cwd=tmp_path, scripts_dir=fake_dir)
+    assert "240000000 env steps = 666.7 CPU-hours" in r.stderr
+    for bad in (["--preset", "nope"], ["--algos", "sac"], ["--envs", "x", "--seeds", "a"], ["--bogus"],
+                ["--envs", "x", "--algos", "nosuchalgo"], ["--envs", "x", "--jobs", "0"]):
+        r = sh("sweep.sh", *bad, "--dry-run", cwd=tmp_path, scripts_dir=fake_dir)
+        assert r.returncode == 2 and "error" in r.stderr and len(r.stderr.splitlines()) == 1, (bad, r.stderr)
+    r = sh("sweep.sh", "--list-presets", cwd=tmp_path)
+    assert r.returncode == 0 and all(p in r.stdout for p in PAPER_EXPERIMENTS)
+
+
+def test_slurm_sweep_dry_run(fake_dir, tmp_path):
+    args = ["--algos", "sarc sac", "--envs", "walker-stand", "--seeds", "0 1", "--logdir", "runs",
+            "--partition", "cpu", "--time", "04:00:00", "--cpus", "2", "--mem", "3G", "--max-parallel", "3",
+            "--sbatch-arg=--constraint=avx2", "--dry-run", "--", "--total-steps", "300"]
+    r = sh("slurm_sweep.sh", *args, cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert out.startswith("#!/bin/bash\n")
+    for line in ("#SBATCH --array=0-3%3", "#SBATCH --cpus-per-task=2", "#SBATCH --mem=3G", "#SBATCH --time=04:00:00",
+                 "#SBATCH --partition=cpu", "#SBATCH --requeue", "#SBATCH --signal=B:USR1@300",
+                 "#SBATCH --constraint=avx2", f"#SBATCH --chdir={tmp_path}"):
+        assert line in out.splitlines(), line
+    assert "run_one.sh" in out and '"$SLURM_ARRAY_TASK_ID"' in out
+    assert len([line for line in out.splitlines() if line.startswith("# ") and "--total-steps 300" in line]) == 4
+    # complete runs are left out of the array; nothing left: nothing submitted
+    done = tmp_path / "runs" / "walker-stand__sarc__s0"
+    done.mkdir(parents=True)
+    (done / "final_model.pt").write_text("x")
+    r = sh("slurm_sweep.sh", *args, cwd=tmp_path, scripts_dir=fake_dir)
+    assert "#SBATCH --array=0-2%3" in r.stdout.splitlines()
+    for seed in (0, 1):
+        for a in ("sarc", "sac"):
+            d = tmp_path / "runs" / f"walker-stand__{a}__s{seed}"
+            d.mkdir(parents=True, exist_ok=True)
+            (d / "final_model.pt").write_text("x")
+    r = sh("slurm_sweep.sh", *args, cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 0 and r.stdout.strip() == "all 4 runs are complete: nothing to submit"
+
+
+# ---- the local sweep, with the stand-in algorithm -------------------------------------------
+FAKE_TINY = ["--total-steps", "3000", "--steps-per-epoch", "1000"]
+SWEEP_2x2 = ["--algos", "sarc sac", "--envs", "walker-stand", "--seeds", "0 1", "--jobs", "2", "--logdir", "runs"]
+
+
+def test_sweep_skips_complete_resumes_interrupted_and_reports_failures(fake_dir, tmp_path):
+    run = lambda *extra: sh("sweep.sh", *SWEEP_2x2, "--", *FAKE_TINY, *extra, cwd=tmp_path, scripts_dir=fake_dir)
+    dirs = {(a, s): tmp_path / "runs" / f"walker-stand__{a}__s{s}" for a in ("sarc", "sac") for s in (0, 1)}
+    r = run()
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "4 runs: 4 done, 0 skipped (complete), 0 failed" in r.stdout
+    for d in dirs.values():
+        assert (d / "final_model.pt").exists() and invocations(d) == ["fresh"]
+        assert "=== exit 0" in (d / "sweep.log").read_text()
+    # rerun: all four skipped, none started
+    r = run()
+    assert r.returncode == 0 and "0 done, 4 skipped (complete)" in r.stdout
+    assert all(invocations(d) == ["fresh"] for d in dirs.values())
+    # one run's final model gone: only that one is resumed
+    (dirs["sac", 1] / "final_model.pt").unlink()
+    r = run()
+    assert r.returncode == 0 and "1 done, 3 skipped (complete)" in r.stdout
+    assert invocations(dirs["sac", 1]) == ["fresh", "resume 3000"]
+    assert all(invocations(d) == ["fresh"] for k, d in dirs.items() if k != ("sac", 1))
+    # one run's final files and checkpoint gone: moved aside (kept), redone from scratch
+    for f in ("final_model.pt", "checkpoint.pt"):
+        (dirs["sarc", 0] / f).unlink()
+    r = run()
+    assert r.returncode == 0 and "1 done, 3 skipped (complete)" in r.stdout
+    stale = list((tmp_path / "runs").glob("walker-stand__sarc__s0.stale-*"))
+    assert len(stale) == 1 and (stale[0] / "progress.csv").exists()
+    assert invocations(dirs["sarc", 0]) == ["fresh"] and (dirs["sarc", 0] / "final_model.pt").exists()
+    # a bad flag (--kappa: sarc.py only) fails the sac runs; the sarc runs finish; exit 1
+    shutil.rmtree(tmp_path / "runs")
+    r = run("--kappa", "3")
+    assert r.returncode == 1, r.stdout
+    assert "4 runs: 2 done, 0 skipped (complete), 2 failed" in r.stdout
+    failed = r.stdout.split("failed runs:")[1]
+    assert failed.count("[exit 2]") == 2 and failed.count("/sac.py --env") == 2 and "sarc.py" not in failed
+    assert "unrecognized arguments: --kappa 3" in failed
+    assert all((dirs["sarc", s] / "final_model.pt").exists() for s in (0, 1))
+
+
+def test_sweep_sigterm_checkpoints_and_next_sweep_resumes(fake_dir, tmp_path):
+    args = ["--algos", "sarc sac td3", "--envs", "walker-stand", "--seeds", "0 1", "--jobs", "2", "--logdir", "runs",
+            "--", *FAKE_TINY, "--fake-sleep", "0.4"]
+    p = sh("sweep.sh", *args, cwd=tmp_path, scripts_dir=fake_dir, popen=True)
+    deadline = time.time() + 20
+    while not any(len(f.read_text().splitlines()) >= 2 for f in (tmp_path / "runs").glob("*/progress.csv")):
+        assert time.time() < deadline, "no epoch written"
+        time.sleep(0.05)
+    p.send_signal(signal.SIGTERM)
+    out, _ = p.communicate(timeout=20)
+    assert p.returncode == 75, out
+    assert "0 failed, 2 interrupted, 4 not started" in out
+    interrupted = [d for d in (tmp_path / "runs").iterdir() if d.name[0] != "." and not (d / "final_model.pt").exists()]
+    assert len(interrupted) == 2 and all((d / "checkpoint.pt").exists() for d in interrupted)
+    r = sh("sweep.sh", *args[:-2], cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 0 and "6 done" in r.stdout, r.stdout
+    for d in interrupted:
+        inv = invocations(d)
+        assert inv[0] == "fresh" and inv[1].startswith("resume ") and len(inv) == 2
+
+
+def test_sweep_leaves_a_run_another_sweep_is_running_alone(fake_dir, tmp_path):
+    args = ["--algos", "sac", "--envs", "walker-stand", "--seeds", "0", "--", *FAKE_TINY, "--fake-sleep", "0.5"]
+    first = sh("sweep.sh", *args, cwd=tmp_path, scripts_dir=fake_dir, popen=True)
+    log = tmp_path / "runs" / "walker-stand__sac__s0" / "sweep.log"
+    deadline = time.time() + 20
+    while not (log.exists() and "from step 0" in log.read_text()):
+        assert time.time() < deadline
+        time.sleep(0.05)
+    second = sh("sweep.sh", *args, cwd=tmp_path, scripts_dir=fake_dir)
+    assert second.returncode == 1 and "[another sweep is running it]" in second.stdout, second.stdout
+    out, _ = first.communicate(timeout=20)
+    assert first.returncode == 0 and "1 done" in out
+    assert invocations(log.parent) == ["fresh"]
+
+
+# ---- the sweep with the real algorithm scripts ---------------------------------------------
+REAL_TINY = ["--total-steps", "200", "--steps-per-epoch", "100", "--start-steps", "50", "--update-after", "50",
+             "--update-every", "50", "--batch-size", "32", "--eval-episodes", "1", "--max-ep-len", "50"]
+
+
+@pytest.mark.skipif(not all((ROOT / f).exists() for f in ("sac.py", "sarc.py")), reason="sac.py / sarc.py not there yet")
+def test_real_sweep_plot_and_table(tmp_path):
+    base = ["--algos", "sarc sac", "--envs", "Pendulum-v1", "--jobs", "2", "--logdir", "runs"]
+    r = sh("sweep.sh", *base, "--seeds", "0 1", "--", *REAL_TINY, cwd=tmp_path, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "4 runs: 4 done" in r.stdout
+    r = sh("sweep.sh", *base, "--seeds", "0 1", "--", *REAL_TINY, cwd=tmp_path)
+    assert r.returncode == 0 and "0 done, 4 skipped (complete)" in r.stdout
+    d = tmp_path / "runs" / "Pendulum-v1__sac__s1"
+    (d / "final_model.pt").unlink()
+    r = sh("sweep.sh", *base, "--seeds", "0 1", "--", *REAL_TINY, cwd=tmp_path, timeout=300)
+    assert r.returncode == 0 and "1 done, 3 skipped (complete)" in r.stdout, r.stdout
+    log = (d / "sweep.log").read_text()
+    assert "sweep (resume)" in log and log.count("--resume") == 1 and (d / "final_model.pt").exists()
+    # plot.py and table.py read what the scripts wrote
+    r = subprocess.run([sys.executable, SCRIPTS / "table.py", tmp_path / "runs", "--stats"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert md_cells(md_row(r.stdout, "Pendulum-v1"))[1].endswith("(2)")
+    r = subprocess.run([sys.executable, SCRIPTS / "plot.py", tmp_path / "runs", "--metric", "q_error"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and (tmp_path / "runs" / "q_error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", r.stderr
+    # a run with a bad flag (sac.py has no --kappa) fails and is reported; the other finishes
+    r = sh("sweep.sh", *base[:-1], "bad", "--seeds", "0", "--", *REAL_TINY, "--kappa", "3", cwd=tmp_path, timeout=300)
+    assert r.returncode == 1 and "2 runs: 1 done, 0 skipped (complete), 1 failed" in r.stdout, r.stdout
+    assert "sac.py: error: unrecognized arguments: --kappa 3" in r.stdout
+    assert (tmp_path / "bad" / "Pendulum-v1__sarc__s0" / "final_model.pt").exists()
+
+
+# ---- runs.py -------------------------------------------------------------------------------
+def test_find_load_group_align(tmp_path):
+    write_run(tmp_path / "a", "walker-stand", "sarc", 0, [1, 2, 3])
+    write_run(tmp_path / "a", "walker-stand", "sarc", 1, [10, 20], steps=[4000, 8000])
+    write_run(tmp_path / "b" / "nested", "walker-stand", "sac_delayed", 0, [5, 6, 7])
+    stale = write_run(tmp_path / "a", "walker-stand", "sarc", 2, [9, 9, 9])
+    stale.rename(stale.parent / (stale.name + ".stale-20260101-000000"))
+    write_run(tmp_path / "a" / ".sweep-locks", "walker-stand", "sarc", 3, [9])
+    (tmp_path / "a" / "walker-stand__td3__s0").mkdir()  # no progress.csv yet
+    runs = runlib.load_runs([tmp_path / "a", tmp_path / "b"])
+    assert sorted((r.env, r.exp, r.seed) for r in runs) == [
+        ("walker-stand", "sac_delayed", 0), ("walker-stand", "sarc", 0), ("walker-stand", "sarc", 1)]
+    groups = runlib.group_runs(runs)
+    assert list(groups) == [("walker-stand", "sac_delayed"), ("walker-stand", "sarc")]
+    steps, values = runlib.align(groups["walker-stand", "sarc"], "test_return")
+    assert steps.tolist() == [4000, 8000] and values.tolist() == [[1, 2], [10, 20]]  # cut to the common steps
+    mean, std = runlib.mean_std(values)
+    assert mean.tolist() == [5.5, 11.0] and np.allclose(std, [np.std([1, 10], ddof=1), np.std([2, 20], ddof=1)])
+    assert runlib.load_runs([tmp_path], exps=["sac*"])[0].exp == "sac_delayed"
+    with pytest.raises(KeyError, match="no column 'nope'"):
+        runlib.align(groups["walker-stand", "sarc"], "nope")
+
+
+def test_names_and_orders():
+    assert [runlib.family(e) for e in ("sarc", "sarc_alpha0.1", "sac_delayed", "sac_400x300", "td3", "ddpg", "ppo")] == [
+        "sarc", "sarc", "sac_delayed", "sac", "td3", "ddpg", None]
+    assert [runlib.exp_label(e) for e in ("sarc", "sac_delayed", "sarc_alpha0.4", "sac_400x300", "mine")] == [
+        "SARC", "delayed SAC", "SARC α=0.4", "SAC 400×300", "mine"]
+    assert runlib.env_label("ball_in_cup-catch") == "Ball_in_cup-Catch" and runlib.env_label("Pendulum-v1") == "Pendulum-v1"
+    assert sorted(["sarc", "sac", "ddpg", "td3", "sac_delayed"], key=runlib.exp_key) == [
+        "td3", "ddpg", "sac", "sac_delayed", "sarc"]
+    assert sorted(["Pendulum-v1", "AntBulletEnv-v0", "cheetah-run", "walker-stand"], key=runlib.env_key) == [
+        "walker-stand", "cheetah-run", "AntBulletEnv-v0", "Pendulum-v1"]
+
+
+# ---- table.py --------------------------------------------------------------------------------
+SARC_FINAL = [900.0, 910.0, 920.0, 930.0, 945.0]
+SAC_FINAL = [500.0, 520.0, 545.0]
+
+
+@pytest.fixture
+def synthetic(tmp_path):
+    """walker-stand: SARC far above SAC; finger-spin: identical data for both; cheetah-run: uneven lengths."""
+    logdir = tmp_path / "runs"
+    for s, v in enumerate(SARC_FINAL):
+        write_run(logdir, "walker-stand", "sarc", s, [100.0, v])
+    for s, v in enumerate(SAC_FINAL):
+        write_run(logdir, "walker-stand", "sac", s, [50.0, v])
+    for algo in ("sarc", "sac"):
+        for s, v in enumerate([300.0, 310.0, 290.0, 305.0, 295.0]):
+            write_run(logdir, "finger-spin", algo, s, [10.0, v])
+    write_run(logdir, "cheetah-run", "td3", 0, [1.0, 2.0, 3.0])
+    write_run(logdir, "cheetah-run", "td3", 1, [1.0, 5.0])
+    return logdir
+
+
+def call(main, *args):
+    """(exit code, stdout, stderr) of a script's main(argv), run in this process."""
+    out, err = io.StringIO(), io.StringIO()
+    code = 0
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main([str(a) for a in args])
+        except SystemExit as e:
+            code = e.code
+    return code, out.getvalue(), err.getvalue()
+
+
+def run_table(*args):
+    code, out, err = call(table.main, *args)
+    assert code == 0, err
+    return out
+
+
+def test_table_means_stds_and_bold(synthetic):
+    out = run_table(synthetic)
+    header = md_cells(next(line for line in out.splitlines() if line.startswith("| Task")))
+    assert header == ["Task", "TD3", "SAC", "SARC"]
+    # by hand: SARC mean 4605 / 5 = 921, sample std sqrt((21² + 11² + 1² + 9² + 24²) / 4) = sqrt(305) = 17.46;
+    # SAC mean 1565 / 3 = 521.67, std sqrt((21.67² + 1.67² + 23.33²) / 2) = sqrt(508.33) = 22.55
+    assert (sum(SARC_FINAL) / 5, math.sqrt(305), sum(SAC_FINAL) / 3) == pytest.approx((921, 17.464, 521.667), abs=1e-3)
+    assert md_cells(md_row(out, "Walker-Stand")) == ["Walker-Stand", "–", "521.7 ± 22.5 (3)", "**921.0 ± 17.5** (5)"]
+    fs = md_cells(md_row(out, "Finger-Spin"))
+    assert fs[2] == fs[3] == "**300.0 ± 7.9** (5)"  # sqrt(250 / 4) = 7.9; a tie: both bold
+    assert md_cells(md_row(out, "Cheetah-Run"))[1] == "**4.0 ± 1.4** (2)†"  # last epochs 3 and 5 at different steps
+    assert "† these seeds ended at different steps" in out
+    latex = run_table(synthetic, "--format", "latex")
+    assert r"\textbf{921.0 $\pm$ 17.5} (5)" in latex and r"\begin{tabular}{lrrr}" in latex
+
+
+def test_table_paper_columns(synthetic):
+    out = run_table(synthetic, "--paper")
+    header = md_cells(next(line for line in out.splitlines() if line.startswith("| Task")))
+    assert header == ["Task", "TD3", "TD3 (paper)", "SAC", "SAC (paper)", "SARC", "SARC (paper)"]
+    ws = md_cells(md_row(out, "Walker-Stand"))
+    assert ws[2] == "959.48" and ws[4] == "697.33" and ws[6] == "**970.80**"
+    assert md_cells(md_row(out, "Cheetah-Run"))[2] == "**789.31**"
+    (synthetic / "empty").mkdir()
+    paper_only = run_table(synthetic / "empty", "--paper")  # no runs: the paper's tables alone
+    assert "| Reacher-Easy | 799.62 | 913.92 | **978.52** | **978.32** |" in paper_only
+    assert "| ReacherBulletEnv-v0 | **20.55** | **20.05** |" in paper_only
+
+
+def test_welch_bootstrap_iqm():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(900, 20, 5), rng.normal(500, 20, 5)
+    t, p = stats.welch(a, b)
+    assert t > 0 and p < 0.01
+    same = rng.normal(500, 50, 5)
+    assert stats.welch(same, same.copy())[1] > 0.5
+    lo, hi = stats.bootstrap_diff_ci(a, b)
+    assert lo < a.mean() - b.mean() < hi and lo > 300
+    assert stats.iqm([1, 2, 3, 4, 100, -50, 5, 6]) == pytest.approx(3.5)  # mean of the middle four
+    point, lo, hi = stats.iqm_ci([np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([0.6, 0.7, 0.8, 0.9, 1.0])])
+    assert point == pytest.approx(0.55) and lo < point < hi
+
+
+def test_table_stats(synthetic):
+    out = run_table(synthetic, "--stats", "--bootstrap", "2000")
+    ws = md_cells(md_row(out.split("SARC vs SAC")[1], "Walker-Stand"))
+    assert ws[1] == f"{921.0 - 521.6666666666666:.1f}" and ws[5] == "5 / 3"
+    assert float(ws[4]) < 0.01
+    lo, hi = map(float, ws[2].strip("[]").split(","))
+    assert lo < 399.3 < hi
+    fs = md_cells(md_row(out.split("SARC vs SAC")[1], "Finger-Spin"))
+    assert fs[1] == "0.0" and float(fs[4]) > 0.5
+    iqm = out.split("Interquartile mean")[1]
+    assert "DMC tasks: return / 1000" in iqm
+    # SARC's 10 scores / 1000, sorted: .290 .295 | .300 .305 .310 .900 .910 .920 | .930 .945: IQM 3.645 / 6
+    assert float(md_cells(md_row(iqm, "SARC"))[1]) == pytest.approx(0.6075, abs=1e-3)
+
+
+# ---- plot.py ---------------------------------------------------------------------------------
+def test_plot_writes_png_and_pdf(synthetic, tmp_path):
+    for extra, base in (([], synthetic / "test_return"), (["--out", tmp_path / "fig" / "q.png", "--metric", "q_error", "--logy"],
+                                                          tmp_path / "fig" / "q")):
+        code, out, err = call(plot.main, synthetic, *extra)
+        assert code == 0, err
+        png, pdf = Path(f"{base}.png"), Path(f"{base}.pdf")
+        assert out.split() == [str(png), str(pdf)]
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+        assert pdf.read_bytes()[:5] == b"%PDF-" and b"%%EOF" in pdf.read_bytes()[-32:]
+    code, _, err = call(plot.main, synthetic, "--metric", "nope")
+    assert code == 1 and "no column 'nope'" in err
+    code, _, err = call(plot.main, synthetic, "--algos", "ppo")
+    assert code == 1 and "no runs" in err
+
+
+def test_plot_colours():
+    s = plot.styles(["sarc", "sac", "td3", "ddpg", "sac_delayed", "sarc_alpha0.1", "sac_alpha0.1", "mine"])
+    import matplotlib.colors as mc
+    hue = lambda c: mc.rgb_to_hsv(mc.to_rgb(c))[0] * 360
+    assert hue(s["sarc"][0]) < 10 or hue(s["sarc"][0]) > 350  # red
+    assert 100 < hue(s["sac"][0]) < 140  # green
+    assert 260 < hue(s["td3"][0]) < 300  # purple
+    assert 210 < hue(s["ddpg"][0]) < 240  # blue
+    assert 25 < hue(s["sac_delayed"][0]) < 40  # orange
+    assert s["sarc"][1] == "-" and s["sarc_alpha0.1"][1] == s["sac_alpha0.1"][1] != "-"
+    assert abs(hue(s["sarc_alpha0.1"][0]) - hue(s["sarc"][0])) < 5  # a shade of the same red
+
+
+def test_shell_scripts_parse_and_lint():
+    scripts = sorted(SCRIPTS.glob("*.sh"))
+    for f in scripts:
+        assert subprocess.run(["bash", "-n", f]).returncode == 0, f
+    if shutil.which("shellcheck"):
+        r = subprocess.run(["shellcheck", "-x", *[f.relative_to(ROOT) for f in scripts]], cwd=ROOT, capture_output=True, text=True)
+        assert r.returncode == 0, r.stdout
