@@ -168,7 +168,8 @@ class ReplayBuffer:
         return o, a, r.squeeze(1), o2, d.squeeze(1)
 
     def state_dict(self):
-        return {"data": self.data[:self.size].cpu(), "ptr": self.ptr, "size": self.size}
+        # a compact copy: saving a view would write the whole preallocated storage
+        return {"data": self.data[:self.size].to("cpu", copy=True), "ptr": self.ptr, "size": self.size}
 
     def load_state_dict(self, state):
         self.data[:state["size"]] = state["data"].to(self.data.device)
@@ -370,13 +371,24 @@ class ProgressCsv:
             os.remove(path)
 
     def write(self, row):
-        new = self.fields is None
-        self.fields = self.fields or list(row)
-        with open(self.path, "a", newline="") as f:
-            w = csv.DictWriter(f, self.fields)
-            if new:
+        """Append a row; a column seen for the first time (losses begin after update_after)
+        extends the header, earlier rows leaving it empty."""
+        added = [k for k in row if k not in (self.fields or [])]
+        if added and self.fields:
+            with open(self.path, newline="") as f:
+                rows = list(csv.DictReader(f))
+            self.fields = self.fields[:-2] + added + self.fields[-2:]  # SPS and time stay last
+            with open(self.path + ".tmp", "w", newline="") as f:
+                w = csv.DictWriter(f, self.fields, restval="")
                 w.writeheader()
-            w.writerow(row)
+                w.writerows(rows)
+            os.replace(self.path + ".tmp", self.path)
+        elif added:
+            self.fields = list(row)
+            with open(self.path, "w", newline="") as f:
+                csv.DictWriter(f, self.fields).writeheader()
+        with open(self.path, "a", newline="") as f:
+            csv.DictWriter(f, self.fields, restval="").writerow(row)
 
 
 def evaluate(agent, test_env, args):
@@ -584,6 +596,8 @@ def train(args):
     writer.close()
     atomic_save({"actor": agent.actor.state_dict(), "qf": agent.qf.state_dict(), "config": config},
                 os.path.join(run_dir, "final_model.pt"))
+    if os.path.exists(os.path.join(run_dir, "checkpoint.prev.pt")):  # a finished run keeps one checkpoint
+        os.remove(os.path.join(run_dir, "checkpoint.prev.pt"))
     print(f"done: {run_dir}", flush=True)
     return run_dir
 

@@ -56,7 +56,7 @@ def styles(exps):
 def steps_formatter(max_step):
     if max_step >= 1e6:
         return FuncFormatter(lambda x, _: f"{x / 1e6:g}M")
-    if max_step >= 1e3:
+    if max_step >= 1e4:
         return FuncFormatter(lambda x, _: f"{x / 1e3:g}k")
     return FuncFormatter(lambda x, _: f"{x:g}")
 

@@ -1,6 +1,7 @@
 """Crash-safe runs: exact --resume after kill -9 or SIGTERM, corrupt checkpoints, bad input."""
 import errno
 import os
+import shutil
 import signal
 import subprocess
 import time
@@ -69,23 +70,26 @@ def test_sigterm_checkpoints_exits_75_and_resumes_exactly(tmp_path, full_run):
 
 @pytest.fixture
 def finished(tmp_path):
-    """A short completed run with two checkpoints on disk (current and previous)."""
+    """A short completed run (a finished run keeps only checkpoint.pt)."""
     args = ["--env", "Pendulum-v1", "--total-steps", "400", "--steps-per-epoch", "200", "--start-steps", "100",
             "--update-after", "100", "--eval-episodes", "1", "--checkpoint-every", "200", "--batch-size", "16"]
     run_script("sarc.py", tmp_path, *args)
-    return tmp_path, run_dir(tmp_path, "Pendulum-v1", "sarc"), args
+    path = run_dir(tmp_path, "Pendulum-v1", "sarc")
+    assert sorted(f for f in os.listdir(path) if f.startswith("checkpoint")) == ["checkpoint.pt"]
+    return tmp_path, path, args
 
 
 def test_truncated_checkpoint_falls_back_to_previous(finished):
     logdir, path, args = finished
-    os.remove(os.path.join(path, "final_model.pt"))
     ckpt = os.path.join(path, "checkpoint.pt")
+    shutil.copy(ckpt, os.path.join(path, "checkpoint.prev.pt"))
     with open(ckpt, "r+b") as f:
         f.truncate(os.path.getsize(ckpt) // 2)
-    p = run_script("sarc.py", logdir, *args, "--resume")
-    assert "checkpoint.pt is unreadable" in p.stderr and "checkpoint.prev.pt (step 200)" in p.stderr
-    assert "resumed" in p.stdout and os.path.exists(os.path.join(path, "final_model.pt"))
-    assert [r["step"] for r in read_progress(path)] == [200, 400]
+    p = run_script("sarc.py", logdir, *args, "--resume", "--total-steps", "600")  # extend the run
+    assert "checkpoint.pt is unreadable" in p.stderr and "checkpoint.prev.pt (step 400)" in p.stderr
+    assert "resumed" in p.stdout
+    assert [r["step"] for r in read_progress(path)] == [200, 400, 600]
+    assert torch.load(ckpt, weights_only=False)["t"] == 600
 
 
 def test_all_checkpoints_corrupt_is_refused(finished):
@@ -156,7 +160,7 @@ def test_nonfinite_loss_stops_with_step_and_keeps_last_checkpoint(tmp_path, monk
     assert e.value.code == sac.EXIT_NON_FINITE
     assert "non-finite losses/qf_loss (nan) at gradient step 130" in str(e.value)
     ckpt = torch.load(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sarc"), "checkpoint.pt"), weights_only=False)
-    assert ckpt["t"] == 100 and ckpt["agent"]["n_updates"] == 100  # updates at t=50 and t=100 only
+    assert ckpt["t"] == 100 and ckpt["agent"]["n_updates"] == 50  # only the block at t = 50 ran before it
     assert all(torch.isfinite(p).all() for p in ckpt["agent"]["qf"].values())
 
 

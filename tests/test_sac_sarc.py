@@ -242,6 +242,18 @@ def test_smoke_outputs(tmp_path, script, env_id):
     assert {"actor", "qf", "config"} <= set(model)
 
 
+def test_progress_csv_gains_loss_columns_when_updates_begin(tmp_path):
+    """An epoch that ends before the first gradient step has no losses: later rows add them."""
+    path, _ = train_in_process(sac, tmp_path, "--env", "Pendulum-v1", "--total-steps", "300",
+                               "--steps-per-epoch", "100", "--start-steps", "100", "--update-after", "150",
+                               "--eval-episodes", "1", "--batch-size", "16")
+    with open(os.path.join(path, "progress.csv")) as f:
+        header, *rows = [line.rstrip("\n").split(",") for line in f]
+    assert header[:4] == ["epoch", "step", "test_return", "test_return_std"] and header[-2:] == ["SPS", "time"]
+    loss = header.index("qf_loss")
+    assert [r[loss] == "" for r in rows] == [True, False, False] and all(len(r) == len(header) for r in rows)
+
+
 def test_refuses_to_overwrite_a_run(tmp_path):
     args = ["--env", "Pendulum-v1", *TINY]
     run_script("sac.py", tmp_path, *args)
