@@ -1,0 +1,313 @@
+"""Training throughput of sac.py, sarc.py, td3.py, ddpg.py against Stable-Baselines3's SAC and TD3.
+
+    pip install -r requirements-bench.txt      # stable-baselines3, torch kept at the pinned build
+    python scripts/bench.py                    # about 5-8 minutes on a quiet 2-core machine
+    python scripts/bench.py --quick            # about 1 minute: one repeat, short runs, no eval part
+
+Measures steady-state environment steps per second once gradient steps have started, with
+start-up (imports, env construction, buffer allocation), the random-action phase and the first
+epoch of updates excluded. Every measurement is a fresh process; the repeats are interleaved
+(sac, sarc, td3, ddpg, SB3 SAC, SB3 TD3, then again), and the table gives medians over repeats
+and ratios (the median over repeats of the per-repeat ratio, so slow drifts in machine load cancel).
+
+Matched settings: walker-walk, batch 100, 256x256 MLPs, lr 1e-3, gamma 0.99, polyak 0.995
+(SB3 tau 0.005), fixed alpha 0.2 (SB3 ent_coef=0.2), TD3 exploration noise 0.1, target noise
+0.2 clipped at 0.5, policy delay 2, replay size 1e6, 1000 uniform random steps before learning,
+no evaluation, CPU. One gradient step per env step in both, but scheduled differently: SB3
+trains after every env step (train_freq=1, gradient_steps=1); ours take 50 gradient steps after
+every 50 env steps (SpinningUp's update_every=50).
+
+Ours are run as `python ALGO.py --total-steps N --start-steps 1000 --update-after 1000
+--eval-episodes 0 --steps-per-epoch E --logdir TMP ...` and read through the SPS column of
+progress.csv (steps per second of an epoch, evaluation and logging excluded) for the epochs after
+the first one with updates. SB3 runs in a child process on envs.make_env('walker-walk', seed),
+timed by a callback between the same step counts.
+
+Evaluation overhead: sac.py at the paper's cadence (--steps-per-epoch 4000, --eval-episodes 10)
+against --eval-episodes 0, as the ratio of the training-loop wall time (progress.csv's time column
+at the last epoch).
+
+Threads: --threads 1 (default) runs every process with OMP_NUM_THREADS=MKL_NUM_THREADS=1, the
+same for ours and SB3; on a machine shared with other jobs (or in a sweep of parallel runs) a
+2-thread PyTorch process loses many times its speed to OpenMP threads waiting on a busy core.
+--threads 0 leaves each library at its default. The `other load` column is the CPU (in cores)
+used by other processes on the machine while a measurement ran; above ~0.2 the numbers are
+perturbed.
+"""
+import argparse
+import csv
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OURS = ("sac", "sarc", "td3", "ddpg")
+SB3 = ("sb3_sac", "sb3_td3")
+LABELS = {"sac": "sac.py", "sarc": "sarc.py", "td3": "td3.py", "ddpg": "ddpg.py",
+          "sb3_sac": "SB3 SAC", "sb3_td3": "SB3 TD3"}
+RANDOM_STEPS = 1000  # uniform random actions, no gradient step (ours: start_steps = update_after)
+
+
+# ---------------------------------------------------------------------------------------------
+# Pure helpers (tested in tests/test_bench.py)
+# ---------------------------------------------------------------------------------------------
+def steady_sps(rows, first_step):
+    """Steps per second over the progress.csv rows whose epoch starts at or after first_step.
+
+    rows: dicts with 'step' and 'SPS' (as read by csv.DictReader). Epochs are combined by total
+    steps over total seconds (each epoch's seconds = its steps / its SPS), not by averaging SPS."""
+    steps = seconds = 0.0
+    prev = 0
+    for row in rows:
+        step, sps = int(float(row["step"])), float(row["SPS"])
+        if prev >= first_step and sps > 0:
+            steps += step - prev
+            seconds += (step - prev) / sps
+        prev = step
+    if steps == 0:
+        raise ValueError(f"no progress.csv epoch starts at or after step {first_step}")
+    return steps / seconds
+
+
+def last_time(rows):
+    """Training-loop wall time at the last progress.csv row (its 'time' column)."""
+    if not rows:
+        raise ValueError("empty progress.csv")
+    return float(rows[-1]["time"])
+
+
+def paired_ratio(num, den):
+    """Median over repeats of num[i] / den[i] (lists of equal length; None entries skipped)."""
+    pairs = [a / b for a, b in zip(num, den) if a is not None and b is not None and b > 0]
+    return statistics.median(pairs) if pairs else None
+
+
+def median(xs):
+    xs = [x for x in xs if x is not None]
+    return statistics.median(xs) if xs else None
+
+
+def fmt(x, spec):
+    return "-" if x is None else format(x, spec)
+
+
+# ---------------------------------------------------------------------------------------------
+# Load of other processes during a measurement
+# ---------------------------------------------------------------------------------------------
+def _cpu_counters():
+    with open("/proc/stat") as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    busy, total = sum(v) - v[3] - v[4], sum(v)
+    import resource
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    ours = (ru.ru_utime + ru.ru_stime) * os.sysconf("SC_CLK_TCK")
+    return busy, total, ours
+
+
+def other_load(before, after):
+    """Cores used by processes other than our children between two _cpu_counters() readings."""
+    busy, total, ours = (a - b for a, b in zip(after, before))
+    ncpu = os.cpu_count() or 1
+    return max(0.0, (busy - ours) / (total / ncpu)) if total > 0 else 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# One measurement = one fresh process
+# ---------------------------------------------------------------------------------------------
+def child_env(threads):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    if threads > 0:
+        env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+    return env
+
+
+def run_ours(algo, seed, cfg, tmp, extra=(), steps_per_epoch=None, eval_episodes=0):
+    """Returns (progress rows, other load). Raises RuntimeError with the script's stderr tail."""
+    spe = steps_per_epoch or cfg.steps_per_epoch
+    logdir = tempfile.mkdtemp(prefix=f"{algo}_", dir=tmp)
+    cmd = [sys.executable, os.path.join(ROOT, f"{algo}.py"), "--env", cfg.env, "--seed", str(seed),
+           "--total-steps", str(cfg.total_steps if steps_per_epoch is None else cfg.eval_total_steps),
+           "--start-steps", str(RANDOM_STEPS), "--update-after", str(RANDOM_STEPS),
+           "--eval-episodes", str(eval_episodes), "--steps-per-epoch", str(spe),
+           "--logdir", logdir, "--exp-name", "bench", "--device", "cpu", *extra]
+    before = _cpu_counters()
+    proc = subprocess.run(cmd, cwd=ROOT, env=child_env(cfg.threads), capture_output=True, text=True)
+    load = other_load(before, _cpu_counters())
+    if proc.returncode != 0:
+        raise RuntimeError(f"{algo}.py exited {proc.returncode}: {proc.stderr.strip()[-800:]}")
+    with open(os.path.join(logdir, f"{cfg.env}__bench__s{seed}", "progress.csv"), newline="") as f:
+        return list(csv.DictReader(f)), load
+
+
+def run_sb3(algo, seed, cfg):
+    """Returns (steps/s, other load) from a child process running sb3_child()."""
+    cmd = [sys.executable, os.path.abspath(__file__), "--_sb3-child", algo, "--env", cfg.env, "--seed", str(seed),
+           "--_warm", str(RANDOM_STEPS + cfg.warm_steps), "--_measure", str(cfg.measure_steps)]
+    before = _cpu_counters()
+    proc = subprocess.run(cmd, cwd=ROOT, env=child_env(cfg.threads), capture_output=True, text=True)
+    load = other_load(before, _cpu_counters())
+    if proc.returncode != 0:
+        raise RuntimeError(f"{LABELS[algo]} exited {proc.returncode}: {proc.stderr.strip()[-800:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])["sps"], load
+
+
+def sb3_child(algo, env_id, seed, warm, measure):
+    """Train SB3 SAC/TD3 with the matched settings; print {"sps": ...} for steps warm..warm+measure."""
+    sys.path.insert(0, ROOT)
+    import numpy as np
+    import envs
+    from stable_baselines3 import SAC, TD3
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    class Clock(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.t0 = self.t1 = None
+
+        def _on_step(self):  # called after each env step, before that step's gradient step
+            if self.num_timesteps == warm:
+                self.t0 = time.perf_counter()
+            elif self.num_timesteps == warm + measure:
+                self.t1 = time.perf_counter()
+            return True
+
+    env = envs.make_env(env_id, seed)
+    common = dict(learning_rate=1e-3, buffer_size=1_000_000, learning_starts=RANDOM_STEPS, batch_size=100,
+                  tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_kwargs=dict(net_arch=[256, 256]),
+                  seed=seed, device="cpu", verbose=0)
+    if algo == "sb3_sac":
+        model = SAC("MlpPolicy", env, ent_coef=0.2, **common)
+    else:
+        n = env.action_space.shape[0]
+        model = TD3("MlpPolicy", env, action_noise=NormalActionNoise(np.zeros(n), 0.1 * np.ones(n)), policy_delay=2,
+                    target_policy_noise=0.2, target_noise_clip=0.5, **common)
+    clock = Clock()
+    # +1: the step at warm + measure must also have been trained on, like the others before it
+    model.learn(total_timesteps=warm + measure + 1, callback=clock)
+    print(json.dumps({"sps": measure / (clock.t1 - clock.t0)}))
+
+
+# ---------------------------------------------------------------------------------------------
+# The benchmark
+# ---------------------------------------------------------------------------------------------
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    a = p.add_argument
+    a("--quick", action="store_true", help="one repeat, 500 measured steps, no evaluation-overhead part (~1 min)")
+    a("--repeats", type=int, default=3, help="interleaved repeats of every measurement")
+    a("--measure-steps", type=int, default=2000, help="steady-state env steps measured per run")
+    a("--warm-steps", type=int, default=1000, help="env steps with updates before measuring (ours: whole epochs)")
+    a("--threads", type=int, default=1, help="OMP/MKL threads of every process (0 = each library's default)")
+    a("--env", default="walker-walk", help="task (ours: --env; SB3: envs.make_env)")
+    a("--algos", nargs="+", default=[*OURS, *SB3], choices=[*OURS, *SB3], help="what to measure")
+    a("--no-eval", action="store_true", help="skip the evaluation-overhead measurement")
+    a("--eval-repeats", type=int, default=1, help="interleaved repeats of the evaluation-overhead pair")
+    a("--json", help="also write the raw numbers here")
+    a("--_sb3-child", help=argparse.SUPPRESS)
+    a("--seed", type=int, default=0, help=argparse.SUPPRESS)
+    a("--_warm", type=int, help=argparse.SUPPRESS)
+    a("--_measure", type=int, help=argparse.SUPPRESS)
+    cfg = p.parse_args(argv)
+    if cfg.quick:
+        cfg.repeats, cfg.measure_steps, cfg.warm_steps, cfg.no_eval = 1, 500, 500, True
+    # ours: epochs of steps_per_epoch; the first RANDOM_STEPS are random, the next warm_steps
+    # (rounded up to whole epochs) are discarded, the measured epochs follow
+    cfg.steps_per_epoch = 500 if cfg.quick else 1000
+    if RANDOM_STEPS % cfg.steps_per_epoch or cfg.warm_steps % cfg.steps_per_epoch or cfg.measure_steps % cfg.steps_per_epoch:
+        p.error(f"--warm-steps and --measure-steps must be multiples of {cfg.steps_per_epoch}")
+    cfg.first_measured = RANDOM_STEPS + cfg.warm_steps
+    cfg.total_steps = cfg.first_measured + cfg.measure_steps
+    cfg.eval_total_steps = 8000  # two epochs of 4000 steps: two evaluations of 10 episodes
+    return cfg
+
+
+def main(argv=None):
+    cfg = parse_args(argv)
+    if cfg._sb3_child:
+        return sb3_child(cfg._sb3_child, cfg.env, cfg.seed, cfg._warm, cfg._measure)
+    algos = [a for a in cfg.algos if a in SB3 or os.path.exists(os.path.join(ROOT, f"{a}.py"))]
+    skipped = [a for a in cfg.algos if a not in algos]
+    if any(a in SB3 for a in algos):
+        try:
+            import stable_baselines3  # noqa: F401
+        except ImportError:
+            sys.exit("bench.py: stable-baselines3 is not installed: pip install -r requirements-bench.txt "
+                     "(or pass --algos without sb3_*)")
+    import platform
+    import torch
+    print(f"bench: {cfg.env}, {cfg.repeats} repeat(s), {cfg.measure_steps} measured steps after "
+          f"{RANDOM_STEPS} random + {cfg.warm_steps} warm-up steps; threads per process: "
+          f"{cfg.threads or 'library default'}; {os.cpu_count()} CPUs ({platform.processor() or platform.machine()}), "
+          f"torch {torch.__version__}" + (f"; not found: {', '.join(f'{a}.py' for a in skipped)}" if skipped else ""),
+          flush=True)
+    sps = {a: [None] * cfg.repeats for a in algos}
+    load = {a: [] for a in algos}
+    errors = {}
+    t_start = time.time()
+    with tempfile.TemporaryDirectory(prefix="sarc_bench_") as tmp:
+        for r in range(cfg.repeats):
+            for a in algos:
+                if a in errors:
+                    continue
+                try:
+                    if a in SB3:
+                        sps[a][r], l = run_sb3(a, r, cfg)
+                    else:
+                        rows, l = run_ours(a, r, cfg, tmp)
+                        sps[a][r] = steady_sps(rows, cfg.first_measured)
+                except (RuntimeError, ValueError, OSError, KeyError) as e:
+                    errors[a] = str(e)
+                    print(f"  {LABELS[a]}: FAILED: {e}", file=sys.stderr, flush=True)
+                    continue
+                load[a].append(l)
+                print(f"  repeat {r + 1}/{cfg.repeats}  {LABELS[a]:8s} {sps[a][r]:7.1f} steps/s  "
+                      f"(other load {l:.2f} cores, {time.time() - t_start:.0f}s)", flush=True)
+        evals = None
+        if not cfg.no_eval and os.path.exists(os.path.join(ROOT, "sac.py")):
+            evals = {"eval10": [], "eval0": [], "load": []}
+            for r in range(cfg.eval_repeats):
+                for key, n in (("eval10", 10), ("eval0", 0)):
+                    rows, l = run_ours("sac", r, cfg, tmp, steps_per_epoch=4000, eval_episodes=n)
+                    evals[key].append(last_time(rows))
+                    evals["load"].append(l)
+                    print(f"  eval overhead {r + 1}/{cfg.eval_repeats}  sac.py --eval-episodes {n:2d}: "
+                          f"{evals[key][-1]:.1f}s for {cfg.eval_total_steps} steps (other load {l:.2f} cores)", flush=True)
+
+    print()
+    print(f"{'':10s} {'steps/s':>9s} {'ms/step':>8s} {'other load':>10s}  gradient steps")
+    for a in algos:
+        m = median(sps[a])
+        sched = "1 after every env step" if a in SB3 else "50 after every 50 env steps"
+        print(f"{LABELS[a]:10s} {fmt(m, '9.1f')} {fmt(m and 1e3 / m, '8.2f')} {fmt(median(load[a]), '10.2f')}  {sched}"
+              + ("  FAILED" if a in errors else ""))
+    print("\nratios (median over repeats of the per-repeat ratio of steps/s):")
+    for num, den, what in (("sac", "sb3_sac", "sac.py / SB3 SAC"), ("sarc", "sb3_sac", "sarc.py / SB3 SAC"),
+                           ("td3", "sb3_td3", "td3.py / SB3 TD3"), ("ddpg", "sb3_td3", "ddpg.py / SB3 TD3"),
+                           ("sarc", "sac", "sarc.py / sac.py")):
+        if num in sps and den in sps:
+            r = paired_ratio(sps[num], sps[den])
+            extra = f"   (wall time sarc/sac {1 / r:.3f})" if (num, den) == ("sarc", "sac") and r else ""
+            print(f"  {what:18s} {fmt(r, '.3f')}{extra}")
+    if evals:
+        w10, w0 = median(evals["eval10"]), median(evals["eval0"])
+        print(f"\nevaluation overhead (sac.py, 10 test episodes every 4000 steps, {cfg.eval_total_steps} steps): "
+              f"wall time {w10:.1f}s vs {w0:.1f}s without = x{w10 / w0:.3f} (+{100 * (w10 / w0 - 1):.1f}%)")
+    busy = [x for a in algos for x in load[a]]
+    if busy and max(busy) > 0.2:
+        print(f"\nnote: other processes used up to {max(busy):.2f} cores during the measurements; "
+              "the absolute numbers are perturbed (the interleaved ratios less so)")
+    if cfg.json:
+        with open(cfg.json, "w") as f:
+            json.dump({"config": {k: v for k, v in vars(cfg).items() if not k.startswith("_")}, "sps": sps,
+                       "other_load": load, "eval": evals, "errors": errors}, f, indent=2)
+    return 1 if errors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

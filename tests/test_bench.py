@@ -1,0 +1,62 @@
+"""scripts/bench.py: its progress.csv parsing, ratios and table, without running any training
+(the measurements are stubbed); `python scripts/bench.py --quick` is the real thing."""
+import os
+import sys
+import types
+
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts"))
+import bench  # noqa: E402
+
+
+def rows(*pairs):
+    return [{"epoch": str(i + 1), "step": str(s), "SPS": str(v), "time": str(10 * (i + 1))}
+            for i, (s, v) in enumerate(pairs)]
+
+
+def test_steady_sps_skips_early_epochs_and_weights_by_time():
+    r = rows((1000, 9999.0), (2000, 50.0), (3000, 100.0), (4000, 200.0))
+    # epochs starting at >= 2000: 1000 steps at 100/s (10 s) + 1000 at 200/s (5 s) = 2000 / 15
+    assert bench.steady_sps(r, 2000) == pytest.approx(2000 / 15)
+    assert bench.steady_sps(r, 0) == pytest.approx(4000 / (0.1 + 20 + 10 + 5))
+    with pytest.raises(ValueError):
+        bench.steady_sps(r, 4000)
+
+
+def test_last_time_and_ratios():
+    assert bench.last_time(rows((1000, 1.0), (2000, 1.0))) == 20.0
+    assert bench.paired_ratio([2.0, 3.0, 10.0], [1.0, 1.0, 1.0]) == 3.0
+    assert bench.paired_ratio([2.0, None], [1.0, 4.0]) == 2.0
+    assert bench.paired_ratio([None], [1.0]) is None
+    assert bench.median([None, 1.0, 3.0]) == 2.0
+
+
+def test_step_budget():
+    cfg = bench.parse_args([])
+    assert (cfg.first_measured, cfg.total_steps, cfg.steps_per_epoch) == (2000, 4000, 1000)
+    q = bench.parse_args(["--quick"])
+    assert (q.repeats, q.first_measured, q.total_steps, q.no_eval) == (1, 1500, 2000, True)
+
+
+def test_table_from_stubbed_measurements(monkeypatch, capsys):
+    speeds = {"sac": 300.0, "sarc": 290.0, "td3": 400.0, "ddpg": 420.0, "sb3_sac": 100.0, "sb3_td3": 160.0}
+
+    def fake_ours(algo, seed, cfg, tmp, extra=(), steps_per_epoch=None, eval_episodes=0):
+        if steps_per_epoch == 4000:  # evaluation-overhead pair: wall time 108 s vs 100 s
+            return [{"step": "8000", "SPS": "1", "time": "108" if eval_episodes else "100"}], 0.0
+        s = speeds[algo] * (1 + 0.01 * seed)
+        return rows((1000, 1e4), (2000, s), (3000, s), (4000, s)), 0.0
+
+    def fake_sb3(algo, seed, cfg):
+        return speeds[algo] * (1 + 0.01 * seed), 0.0
+
+    monkeypatch.setitem(sys.modules, "stable_baselines3", types.ModuleType("stable_baselines3"))  # not needed
+    monkeypatch.setattr(bench, "run_ours", fake_ours)
+    monkeypatch.setattr(bench, "run_sb3", fake_sb3)
+    assert bench.main(["--repeats", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "sac.py / SB3 SAC   3.000" in out
+    assert "td3.py / SB3 TD3   2.500" in out
+    assert "sarc.py / sac.py   0.967" in out
+    assert "x1.080 (+8.0%)" in out
