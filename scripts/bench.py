@@ -38,6 +38,7 @@ import argparse
 import csv
 import json
 import os
+import shlex
 import statistics
 import subprocess
 import sys
@@ -208,6 +209,7 @@ def parse_args(argv=None):
     a("--algos", nargs="+", default=[*OURS, *SB3], choices=[*OURS, *SB3], help="what to measure")
     a("--no-eval", action="store_true", help="skip the evaluation-overhead measurement")
     a("--eval-repeats", type=int, default=1, help="interleaved repeats of the evaluation-overhead pair")
+    a("--script-args", default="", help="extra flags for sac.py/sarc.py/td3.py/ddpg.py, e.g. --script-args=--compile")
     a("--json", help="also write the raw numbers here")
     a("--_sb3-child", help=argparse.SUPPRESS)
     a("--seed", type=int, default=0, help=argparse.SUPPRESS)
@@ -244,7 +246,8 @@ def main(argv=None):
     print(f"bench: {cfg.env}, {cfg.repeats} repeat(s), {cfg.measure_steps} measured steps after "
           f"{RANDOM_STEPS} random + {cfg.warm_steps} warm-up steps; threads per process: "
           f"{cfg.threads or 'library default'}; {os.cpu_count()} CPUs ({platform.processor() or platform.machine()}), "
-          f"torch {torch.__version__}" + (f"; not found: {', '.join(f'{a}.py' for a in skipped)}" if skipped else ""),
+          f"torch {torch.__version__}" + (f"; our scripts get {cfg.script_args}" if cfg.script_args else "")
+          + (f"; not found: {', '.join(f'{a}.py' for a in skipped)}" if skipped else ""),
           flush=True)
     sps = {a: [None] * cfg.repeats for a in algos}
     load = {a: [] for a in algos}
@@ -259,7 +262,7 @@ def main(argv=None):
                     if a in SB3:
                         sps[a][r], l = run_sb3(a, r, cfg)
                     else:
-                        rows, l = run_ours(a, r, cfg, tmp)
+                        rows, l = run_ours(a, r, cfg, tmp, extra=shlex.split(cfg.script_args))
                         sps[a][r] = steady_sps(rows, cfg.first_measured)
                 except (RuntimeError, ValueError, OSError, KeyError) as e:
                     errors[a] = str(e)
@@ -273,7 +276,8 @@ def main(argv=None):
             evals = {"eval10": [], "eval0": [], "load": []}
             for r in range(cfg.eval_repeats):
                 for key, n in (("eval10", 10), ("eval0", 0)):
-                    rows, l = run_ours("sac", r, cfg, tmp, steps_per_epoch=4000, eval_episodes=n)
+                    rows, l = run_ours("sac", r, cfg, tmp, extra=shlex.split(cfg.script_args), steps_per_epoch=4000,
+                                       eval_episodes=n)
                     evals[key].append(last_time(rows))
                     evals["load"].append(l)
                     print(f"  eval overhead {r + 1}/{cfg.eval_repeats}  sac.py --eval-episodes {n:2d}: "
