@@ -188,3 +188,18 @@ def test_disk_full_while_checkpointing_keeps_previous(tmp_path, monkeypatch):
     monkeypatch.setattr(torch, "save", real_save)  # space freed: the run continues from step 100
     sac.train(sac.parse_args([*flags, "--resume"]))
     assert [r["step"] for r in read_progress(path)] == [200, 400]
+
+
+def test_pybullet_resume_mid_episode_equals_uninterrupted(tmp_path):
+    """A hopper episode is in flight at step 270: resume replays it through the simulator."""
+    args = ["--env", "HopperBulletEnv-v0", "--steps-per-epoch", "150", "--start-steps", "100", "--update-after", "100",
+            "--eval-episodes", "1", "--batch-size", "32"]
+    run_script("sac.py", tmp_path / "full", *args, "--total-steps", "600")
+    run_script("sac.py", tmp_path / "cut", *args, "--total-steps", "270")
+    ckpt = torch.load(os.path.join(run_dir(tmp_path / "cut", "HopperBulletEnv-v0", "sac"), "checkpoint.pt"),
+                      weights_only=False)
+    assert ckpt["ep_len"] > 0
+    p = run_script("sac.py", tmp_path / "cut", *args, "--total-steps", "600", "--resume")
+    assert "could not replay" not in p.stderr
+    assert (read_progress(run_dir(tmp_path / "cut", "HopperBulletEnv-v0", "sac"))
+            == read_progress(run_dir(tmp_path / "full", "HopperBulletEnv-v0", "sac")))
