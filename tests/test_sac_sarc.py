@@ -6,6 +6,7 @@ import os
 import numpy as np
 import pytest
 import torch
+import torch.nn as nn
 
 import sac
 import sarc
@@ -262,3 +263,81 @@ def test_refuses_to_overwrite_a_run(tmp_path):
     assert p.returncode == 2 and "already holds a run" in p.stderr and "--resume" in p.stderr
     assert "Traceback" not in p.stderr
     assert open(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sac"), "progress.csv")).read() == before
+
+
+# --- the optimised update equals SpinningUp's, written the plain way -------------------------
+def plain_critics(critics):
+    """Two nn.Sequential MLPs (SpinningUp's MLPQFunction) holding the batched module's weights."""
+    nets = []
+    for i in range(len(critics.weights[0])):
+        layers = []
+        for k, (w, b) in enumerate(zip(critics.weights, critics.biases)):
+            lin = nn.Linear(w.shape[1], w.shape[2])
+            with torch.no_grad():
+                lin.weight.copy_(w[i].T)
+                lin.bias.copy_(b[i, 0])
+            layers += [lin, nn.ReLU()] if k < len(critics.weights) - 1 else [lin]
+        nets.append(nn.Sequential(*layers))
+    return nets
+
+
+def plain_step(actor, qs, q_targs, q_prevs, pi_opt, q_opt, batch, kappa=None):
+    o, a, r, o2, d = batch
+    with torch.no_grad():
+        a2, logp_a2 = actor(o2)
+        x2 = torch.cat([o2, a2], -1)
+        backup = r + 0.99 * (1 - d) * (torch.min(q_targs[0](x2), q_targs[1](x2)).squeeze(-1) - 0.2 * logp_a2)
+    x = torch.cat([o, a], -1)
+    loss_q = 0
+    for q, q_prev in zip(qs, q_prevs):
+        pred = q(x).squeeze(-1)
+        loss_q = loss_q + ((pred - backup) ** 2).mean()
+        if kappa is not None:  # the retrospective term, |.| with slope 1 at 0
+            with torch.no_grad():
+                prev = q_prev(x).squeeze(-1)
+            gap = pred - prev
+            loss_q = loss_q + (kappa + 1) * (pred - backup).abs().mean() - kappa * torch.where(
+                gap == 0, gap, gap.abs()).mean() + kappa * (backup - prev).abs().mean()
+    q_opt.zero_grad()
+    loss_q.backward()
+    q_opt.step()
+    for q in qs:
+        q.requires_grad_(False)
+    pi, logp_pi = actor(o)
+    xp = torch.cat([o, pi], -1)
+    loss_pi = (0.2 * logp_pi - torch.min(qs[0](xp), qs[1](xp)).squeeze(-1)).mean()
+    pi_opt.zero_grad()
+    loss_pi.backward()
+    pi_opt.step()
+    for q in qs:
+        q.requires_grad_(True)
+    with torch.no_grad():
+        for q, q_targ in zip(qs, q_targs):
+            for p, p_targ in zip(q.parameters(), q_targ.parameters()):
+                p_targ.mul_(0.995)
+                p_targ.add_((1 - 0.995) * p)
+        for q, q_prev in zip(qs, q_prevs):
+            q_prev.load_state_dict(q.state_dict())
+
+
+@pytest.mark.parametrize("module", [sac, sarc])
+def test_optimised_update_equals_plain_spinningup_update(module):
+    agent = make_agent(module)
+    actor = copy.deepcopy(agent.actor)
+    qs, q_targs, q_prevs = plain_critics(agent.qf), plain_critics(agent.qf_targ), plain_critics(agent.qf)
+    q_params = [p for q in qs for p in q.parameters()]
+    pi_opt, q_opt = torch.optim.Adam(actor.parameters(), lr=1e-3), torch.optim.Adam(q_params, lr=1e-3)
+    for step in range(6):
+        batch = random_batch(100 + step)
+        torch.manual_seed(step)
+        agent.update(batch, step)
+        torch.manual_seed(step)
+        plain_step(actor, qs, q_targs, q_prevs, pi_opt, q_opt, batch, kappa=2.0 if module is sarc else None)
+    for mine, plain in [(agent.qf, qs), (agent.qf_targ, q_targs)]:
+        for got, want in zip(plain_critics(mine), plain):
+            for p, w in zip(got.parameters(), want.parameters()):
+                torch.testing.assert_close(p, w, rtol=1e-5, atol=1e-5)
+    for p, w in zip(agent.actor.parameters(), actor.parameters()):
+        torch.testing.assert_close(p, w, rtol=1e-5, atol=1e-5)
+    moved = max((p - w).abs().max().item() for p, w in zip(agent.actor.parameters(), make_agent(module).actor.parameters()))
+    assert moved > 1e-3  # six steps really changed the parameters being compared
