@@ -15,6 +15,7 @@ import argparse
 import collections
 import csv
 import json
+import multiprocessing
 import os
 import platform
 import random
@@ -33,7 +34,9 @@ import envs
 ALGO = os.path.splitext(os.path.basename(__file__))[0]
 EXIT_BAD_INPUT, EXIT_NON_FINITE, EXIT_CHECKPOINT_FAILED, EXIT_INTERRUPTED = 2, 3, 4, 75
 # Flags that may change when a run is resumed; every other flag must match the checkpoint.
-RESUMABLE_FLAGS = {"total_steps", "resume", "checkpoint_every", "device", "logdir"}
+# (--compile, --cudagraphs and --eval-process change how the same arithmetic runs, not what it computes.)
+RESUMABLE_FLAGS = {"total_steps", "resume", "checkpoint_every", "device", "logdir", "compile", "cudagraphs",
+                   "eval_process"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -71,6 +74,8 @@ def parse_args(argv=None):
     a("--total-steps", type=pos_int, default=2_000_000, help="environment steps (paper: 2M)")
     a("--steps-per-epoch", type=pos_int, default=4000, help="evaluation and logging cadence (SpinningUp)")
     a("--eval-episodes", type=nonneg_int, default=10, help="deterministic test episodes per epoch (SpinningUp)")
+    a("--eval-process", action=argparse.BooleanOptionalAction, default=True, help="run the test episodes in a "
+      "child process while training goes on (--no-eval-process: in this process, between epochs; same results)")
     a("--start-steps", type=nonneg_int, default=10000, help="uniform random actions while t <= this (SpinningUp)")
     a("--update-after", type=nonneg_int, default=1000, help="no gradient step before this many env steps (SpinningUp)")
     a("--update-every", type=pos_int, default=50, help="every this many env steps, as many gradient steps (SpinningUp)")
@@ -93,6 +98,9 @@ def parse_args(argv=None):
     a("--device", choices=["auto", "cpu", "cuda"], default="auto", help="auto = cuda when available")
     a("--checkpoint-every", type=pos_int, default=100_000, help="env steps between checkpoints (and one at the end)")
     a("--resume", action="store_true", help="continue the run in its directory from its latest checkpoint")
+    a("--compile", action="store_true", help="torch.compile the losses (off: eager; equal results up to float rounding)")
+    a("--cudagraphs", action="store_true", help="with --device cuda: compile the losses into CUDA graphs "
+      "(torch.compile mode reduce-overhead), removing the per-kernel launch cost")
     return p.parse_args(argv)
 
 
@@ -213,6 +221,27 @@ def retrospective_loss(q, q_prev, y, kappa, kink_grad):
     return per_critic.sum(), gap_abs
 
 
+def adam_step(opt, grads):
+    """opt.step() of a fused torch.optim.Adam, given the gradients instead of reading .grad: the
+    fused kernel called directly, without Optimizer.step's per-call bookkeeping (on a CPU core that
+    bookkeeping is a tenth of a gradient step). The state stays torch's, so checkpoints are too."""
+    group = opt.param_groups[0]
+    params = group["params"]
+    if len(opt.state) < len(params):  # first step: let torch create the state
+        for p, g in zip(params, grads):
+            p.grad = g
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+        return
+    state = [opt.state[p] for p in params]
+    steps = [s["step"] for s in state]
+    torch._foreach_add_(steps, 1)
+    beta1, beta2 = group["betas"]
+    torch._fused_adam_(params, [g.contiguous() for g in grads], [s["exp_avg"] for s in state],
+                       [s["exp_avg_sq"] for s in state], [], steps, lr=group["lr"], beta1=beta1, beta2=beta2,
+                       weight_decay=group["weight_decay"], eps=group["eps"], amsgrad=False, maximize=False)
+
+
 class Agent:
     """Actor, twin critics, their targets and previous copies, optimizers, and one gradient step of SARC."""
 
@@ -226,72 +255,86 @@ class Agent:
         self.qf_prev = Critics(obs_dim, act_dim, args.hidden_sizes).to(device)
         self.qf_prev.load_state_dict(self.qf.state_dict())  # phi_prev <- phi (the initial critic)
         self.qf_prev.requires_grad_(False)
-        fused = dict(fused=True)  # one kernel per optimizer step instead of one per tensor
-        self.pi_opt = torch.optim.Adam(self.actor.parameters(), lr=args.lr, **fused)
-        self.q_opt = torch.optim.Adam(self.qf.parameters(), lr=args.lr, **fused)
+        self.pi_params, self.q_params = list(self.actor.parameters()), list(self.qf.parameters())
+        self.pi_opt = torch.optim.Adam(self.pi_params, lr=args.lr, fused=True)
+        self.q_opt = torch.optim.Adam(self.q_params, lr=args.lr, fused=True)
         self.log_alpha = torch.tensor(float(np.log(args.alpha)) if args.alpha > 0 else -np.inf,
                                       device=device, requires_grad=args.autotune)
         if args.autotune:
             self.target_entropy = -float(act_dim)
             self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=args.lr)
+        if args.compile or args.cudagraphs:
+            # Compiled losses (the optimizer steps stay eager); fallback_random draws random numbers
+            # with the eager generator, so a compiled run samples the same ones.
+            from torch._inductor import config as inductor_config
+            inductor_config.fallback_random = True
+            mode = "reduce-overhead" if args.cudagraphs else None  # reduce-overhead = CUDA graphs
+            self.critic_loss = torch.compile(self.critic_loss, mode=mode)
+            self.actor_loss = torch.compile(self.actor_loss, mode=mode)
         self.n_updates = 0
         self.logs = collections.defaultdict(list)  # per-step tensors, reduced once per epoch
+
+    def critic_loss(self, o, a, r, o2, d, alpha):
+        """MSE of each critic to the target y(r, s', d) plus its retrospective term, summed over the
+        two; and the statistics logged."""
+        # Target with a fresh action from the current policy at s'.
+        with torch.no_grad():
+            a2, logp_a2 = self.actor(o2)
+            q_targ = self.qf_targ(o2, a2).min(0).values
+            y = r + self.args.gamma * (1 - d) * (q_targ - alpha * logp_a2)
+        q = self.qf(o, a)
+        # With --prev-update-every 1, phi_prev == phi at every loss evaluation, so q_prev equals q
+        # bit for bit and the previous critic's forward pass is skipped.
+        q_prev = q.detach() if self.args.prev_update_every == 1 else self.qf_prev(o, a)
+        retro_loss, gap_abs = retrospective_loss(q, q_prev, y, self.args.kappa, self.args.kink_grad)
+        qf_mse = ((q - y) ** 2).mean(1).sum()
+        qf_loss = qf_mse + retro_loss
+        return qf_loss, {"qf_loss": qf_loss.detach(), "qf_values": q.detach().mean(), "qf_mse": qf_mse.detach(),
+                         "retro_loss": retro_loss.detach(), "retro_l1": (q - y).detach().abs().mean(),
+                         "retro_gap": gap_abs.detach().mean()}
+
+    def actor_loss(self, o, alpha):
+        """alpha log pi(a|s) - min_i Q_phi_i(s, a) for a fresh a ~ pi(.|s); and log pi."""
+        pi, logp_pi = self.actor(o)
+        q_pi = self.qf(o, pi).min(0).values
+        return (alpha * logp_pi - q_pi).mean(), logp_pi.detach()
 
     def update(self, batch, j):
         """One gradient step on a minibatch; j numbers the step within its block (policy delay)."""
         args, logs = self.args, self.logs
-        o, a, r, o2, d = batch
+        if args.cudagraphs:  # a new step: the graphs may reuse the previous step's output memory
+            torch.compiler.cudagraph_mark_step_begin()
         alpha = self.log_alpha.detach().exp()
 
-        # Target y(r, s', d) with a fresh action from the current policy at s'.
-        with torch.no_grad():
-            a2, logp_a2 = self.actor(o2)
-            q_targ = self.qf_targ(o2, a2).min(0).values
-            y = r + args.gamma * (1 - d) * (q_targ - alpha * logp_a2)
+        # Critic step.
+        qf_loss, stats = self.critic_loss(*batch, alpha)
+        adam_step(self.q_opt, torch.autograd.grad(qf_loss, self.q_params))
 
-        # Critic step: MSE of each critic plus its retrospective term, summed over the two.
-        q = self.qf(o, a)
-        # With --prev-update-every 1, phi_prev == phi at every loss evaluation, so q_prev equals q
-        # bit for bit and the previous critic's forward pass is skipped.
-        q_prev = q.detach() if args.prev_update_every == 1 else self.qf_prev(o, a)
-        retro_loss, gap_abs = retrospective_loss(q, q_prev, y, args.kappa, args.kink_grad)
-        qf_mse = ((q - y) ** 2).mean(1).sum()
-        qf_loss = qf_mse + retro_loss
-        self.q_opt.zero_grad(set_to_none=True)
-        qf_loss.backward()
-        self.q_opt.step()
-        logs["losses/qf_loss"].append(qf_loss.detach())
-        logs["losses/qf_values"].append(q.detach().mean())
-        logs["losses/qf_mse"].append(qf_mse.detach())
-        logs["losses/retro_loss"].append(retro_loss.detach())
-        logs["losses/retro_l1"].append((q - y).detach().abs().mean())
-        logs["losses/retro_gap"].append(gap_abs.detach().mean())
-
-        # Actor step on every policy_delay-th critic step, the critic held fixed: gradients flow
-        # into the actor's parameters only.
+        # Actor step on every policy_delay-th critic step, the critics frozen (SpinningUp) so no
+        # gradient is computed for them.
         if j % args.policy_delay == 0:
-            pi, logp_pi = self.actor(o)
-            q_pi = self.qf(o, pi).min(0).values
-            actor_loss = (alpha * logp_pi - q_pi).mean()
-            self.pi_opt.zero_grad(set_to_none=True)
-            actor_loss.backward(inputs=list(self.actor.parameters()))
-            self.pi_opt.step()
-            logs["losses/actor_loss"].append(actor_loss.detach())
+            self.qf.requires_grad_(False)
+            actor_loss, logp_pi = self.actor_loss(batch[0], alpha)
+            adam_step(self.pi_opt, torch.autograd.grad(actor_loss, self.pi_params))
+            self.qf.requires_grad_(True)
+            stats["actor_loss"] = actor_loss.detach()
             if args.autotune:
-                alpha_loss = -(self.log_alpha * (logp_pi.detach() + self.target_entropy)).mean()
+                alpha_loss = -(self.log_alpha * (logp_pi + self.target_entropy)).mean()
                 self.alpha_opt.zero_grad(set_to_none=True)
                 alpha_loss.backward()
                 self.alpha_opt.step()
-                logs["losses/alpha_loss"].append(alpha_loss.detach())
-        logs["losses/alpha"].append(alpha)
+                stats["alpha_loss"] = alpha_loss.detach()
+        stats["alpha"] = alpha
+        for k, v in stats.items():
+            logs[f"losses/{k}"].append(v.clone() if args.cudagraphs else v)
 
         # Targets follow every critic step: phi_targ <- polyak * phi_targ + (1 - polyak) * phi.
         with torch.no_grad():
-            torch._foreach_lerp_(list(self.qf_targ.parameters()), list(self.qf.parameters()), 1 - args.polyak)
+            torch._foreach_lerp_(list(self.qf_targ.parameters()), self.q_params, 1 - args.polyak)
         self.n_updates += 1
         if self.n_updates % args.prev_update_every == 0:  # phi_prev <- phi
             with torch.no_grad():
-                torch._foreach_copy_(list(self.qf_prev.parameters()), list(self.qf.parameters()))
+                torch._foreach_copy_(list(self.qf_prev.parameters()), self.q_params)
 
     @torch.inference_mode()
     def act(self, obs, deterministic=False):
@@ -471,6 +514,85 @@ def evaluate(agent, test_env, args):
             "q_error": float(np.mean((q0s - mcs) ** 2)), "q_s0a0": float(q0s.mean()), "mc_return": float(mcs.mean())}
 
 
+def eval_worker(conn, args, dims, test_env_rng):
+    """The child process of Evaluator: its own test env and CPU copy of the agent; evaluates each
+    snapshot of the actor and critics it receives, until it receives None."""
+    for sig in (signal.SIGINT, signal.SIGTERM):  # the trainer decides when to stop (and tells us)
+        signal.signal(sig, signal.SIG_IGN)
+    torch.set_num_threads(1)
+    torch.set_flush_denormal(True)
+    test_env = envs.make_env(args.env, args.seed + 10_000)
+    if test_env_rng is not None:
+        envs.set_rng_state(test_env, test_env_rng)
+    agent = Agent(*dims, argparse.Namespace(**{**vars(args), "compile": False, "cudagraphs": False}), torch.device("cpu"))
+    conn.send(envs.get_rng_state(test_env))
+    while (snapshot := conn.recv()) is not None:
+        for name, state in snapshot.items():
+            getattr(agent, name).load_state_dict({k: torch.from_numpy(v) for k, v in state.items()})
+        conn.send((evaluate(agent, test_env, args), envs.get_rng_state(test_env)))
+
+
+class Evaluator:
+    """evaluate() once per epoch, by default in a child process on a snapshot of the actor and
+    critics, so that the next epoch trains meanwhile: on one core the paper's 10 test episodes
+    per 4000 steps otherwise add ~12% to a run. The child's test env continues exactly where an
+    in-process one would, so the numbers are the same either way (tests/test_sac_sarc.py).
+
+    submit(agent, row) returns the (row, evaluation) pairs finished so far: in a child process,
+    the previous epoch's; in this process, this epoch's. flush() waits for the one in flight."""
+
+    def __init__(self, args, dims, test_env_rng=None):
+        self.args, self.pending, self.proc = args, None, None
+        if args.eval_process and args.eval_episodes > 0:
+            ctx = multiprocessing.get_context("spawn")  # fork would copy this process's torch threads
+            self.conn, child = ctx.Pipe()
+            self.proc = ctx.Process(target=eval_worker, args=(child, args, dims, test_env_rng), daemon=True)
+            self.proc.start()
+            child.close()
+            self.test_env_rng = self._receive()
+        else:
+            self.test_env = envs.make_env(args.env, args.seed + 10_000)
+            if test_env_rng is not None:
+                envs.set_rng_state(self.test_env, test_env_rng)
+            self.test_env_rng = envs.get_rng_state(self.test_env)
+
+    def _receive(self):
+        try:
+            return self.conn.recv()
+        except (EOFError, OSError):
+            self.proc.join(5)
+            raise RunError(f"the evaluation process exited (code {self.proc.exitcode}), see its message above; "
+                           "the last checkpoint stays on disk (--no-eval-process evaluates in this process)")
+
+    def submit(self, agent, row):
+        if self.proc is None:
+            evals = evaluate(agent, self.test_env, self.args)
+            self.test_env_rng = envs.get_rng_state(self.test_env)
+            return [(row, evals)]
+        done = self.flush()
+        self.conn.send({name: {k: v.detach().cpu().numpy() for k, v in getattr(agent, name).state_dict().items()}
+                        for name in ("actor", "qf")})
+        self.pending = row
+        return done
+
+    def flush(self):
+        if self.pending is None:
+            return []
+        evals, self.test_env_rng = self._receive()
+        row, self.pending = self.pending, None
+        return [(row, evals)]
+
+    def close(self):
+        if self.proc is not None and self.proc.is_alive():
+            try:
+                self.conn.send(None)
+            except OSError:
+                pass
+            self.proc.join(10)
+            if self.proc.is_alive():
+                self.proc.kill()
+
+
 def check_finite(agent, t):
     """Stop on a non-finite loss (naming it and its gradient step) or parameter."""
     for k, v in agent.logs.items():
@@ -542,6 +664,8 @@ def train(args):
                           "cpu" if args.device == "auto" else args.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         raise RunError("--device cuda: no CUDA device is available")
+    if args.cudagraphs and device.type != "cuda":
+        raise RunError("--cudagraphs needs a CUDA device (--device cuda); on a CPU use --compile")
 
     # Subnormal floats cost x86 CPUs a microcode assist per operation; Adam's moments of weights
     # whose gradient stays 0 (dead ReLU units) decay through that range. Flushing them to zero makes
@@ -552,7 +676,6 @@ def train(args):
     torch.manual_seed(args.seed)
     try:
         env = envs.make_env(args.env, args.seed)
-        test_env = envs.make_env(args.env, args.seed + 10_000)
     except envs.UnknownEnvError as e:
         raise RunError(str(e))
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
@@ -575,7 +698,6 @@ def train(args):
         if device.type == "cuda" and state["rng"].get("cuda") is not None:
             torch.cuda.set_rng_state(state["rng"]["cuda"])
         env.action_space.np_random.bit_generator.state = state["rng"]["action_space"]
-        envs.set_rng_state(test_env, state["rng"]["test_env"])
         # Put the training env back where it was: same episode start, then the episode's actions
         # again (the simulators are deterministic); if that fails, start a new episode.
         envs.set_rng_state(env, ep_rng)
@@ -589,13 +711,25 @@ def train(args):
             ep_ret, ep_len = 0.0, 0
         agent.logs.update(state["logs"])
         print(f"resumed {run_dir} at step {t}", flush=True)
+    # The test env (seed + 10000) lives in the evaluator, which continues its RNG on resume.
+    evaluator = Evaluator(args, (obs_dim, act_dim, low, high), state["rng"]["test_env"] if state is not None else None)
     config = {"algo": ALGO, "args": vars(args), "versions": versions()}
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(config, f, indent=2)
     writer = SummaryWriter(run_dir, purge_step=t if state is not None else None)
     progress_csv = ProgressCsv(os.path.join(run_dir, "progress.csv"), t if state is not None else None)
 
+    def write_row(row, evals):
+        row = {"epoch": row["epoch"], "step": row["step"], **evals, **row}  # evaluation first, SPS and time last
+        for k, v in evals.items():
+            writer.add_scalar(f"eval/{k}", v, row["step"])
+        progress_csv.write(row)
+        writer.flush()
+        progress.epoch(row["epoch"], row["step"], row)
+
     def checkpoint():
+        for done in evaluator.flush():  # the rows up to the checkpoint are on disk before it
+            write_row(*done)
         check_finite(agent, t)  # never replace the last good checkpoint with a broken one
         save_checkpoint({
             "t": t, "ep_ret": ep_ret, "ep_len": ep_len, "ep_rng": ep_rng, "obs": o, "elapsed": elapsed + time.time() - t_start,
@@ -603,7 +737,7 @@ def train(args):
             "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
                     "cuda": torch.cuda.get_rng_state() if device.type == "cuda" else None,
                     "action_space": env.action_space.np_random.bit_generator.state,
-                    "test_env": envs.get_rng_state(test_env)},
+                    "test_env": evaluator.test_env_rng},
         }, run_dir)
 
     stop = []  # set by SIGTERM / SIGINT: checkpoint at the end of the current step, then exit
@@ -611,51 +745,55 @@ def train(args):
         signal.signal(sig, lambda signum, frame: stop.append(signum))
     progress = Progress(args.total_steps, t)
     t_start, t_epoch, t_epoch_start = time.time(), time.time(), t
-    while t < args.total_steps:
-        # Uniform random actions while t <= start_steps (SpinningUp's `t > start_steps` test).
-        a = agent.act(o) if t > args.start_steps else env.action_space.sample()
-        o2, r, terminated, truncated, _ = env.step(a)
-        ep_ret, ep_len = ep_ret + r, ep_len + 1
-        # Only a true termination is stored as done: time limits are bootstrapped through
-        # (SpinningUp also ignores a done at exactly max_ep_len).
-        rb.store(o, a, r, o2, float(terminated and ep_len < args.max_ep_len))
-        o = o2
-        if terminated or truncated or ep_len == args.max_ep_len:
-            writer.add_scalar("charts/episodic_return", ep_ret, t + 1)
-            writer.add_scalar("charts/episodic_length", ep_len, t + 1)
-            ep_rng = envs.get_rng_state(env)
-            o, _ = env.reset()
-            ep_ret, ep_len = 0.0, 0
+    try:
+        while t < args.total_steps:
+            # Uniform random actions while t <= start_steps (SpinningUp's `t > start_steps` test).
+            a = agent.act(o) if t > args.start_steps else env.action_space.sample()
+            o2, r, terminated, truncated, _ = env.step(a)
+            ep_ret, ep_len = ep_ret + r, ep_len + 1
+            # Only a true termination is stored as done: time limits are bootstrapped through
+            # (SpinningUp also ignores a done at exactly max_ep_len).
+            rb.store(o, a, r, o2, float(terminated and ep_len < args.max_ep_len))
+            o = o2
+            if terminated or truncated or ep_len == args.max_ep_len:
+                writer.add_scalar("charts/episodic_return", ep_ret, t + 1)
+                writer.add_scalar("charts/episodic_length", ep_len, t + 1)
+                ep_rng = envs.get_rng_state(env)
+                o, _ = env.reset()
+                ep_ret, ep_len = 0.0, 0
 
-        if t >= args.update_after and t % args.update_every == 0:
-            for j in range(args.update_every):
-                agent.update(rb.sample(args.batch_size), j)
-        t += 1
-        progress.step(t)
+            if t >= args.update_after and t % args.update_every == 0:
+                for j in range(args.update_every):
+                    agent.update(rb.sample(args.batch_size), j)
+            t += 1
+            progress.step(t)
 
-        if t % args.steps_per_epoch == 0:
-            epoch = t // args.steps_per_epoch
-            sps = (t - t_epoch_start) / (time.time() - t_epoch)
-            stats = reduce_logs(agent, t)
-            evals = evaluate(agent, test_env, args)
-            row = {"epoch": epoch, "step": t, **evals}
-            for k, v in evals.items():
-                writer.add_scalar(f"eval/{k}", v, t)
-            for k, v in stats.items():
-                writer.add_scalar(k, v, t)
-                row[k.split("/", 1)[1]] = v
-            writer.add_scalar("charts/SPS", sps, t)
-            row.update(SPS=sps, time=elapsed + time.time() - t_start)
-            progress_csv.write(row)
-            writer.flush()
-            progress.epoch(epoch, t, row)
-            t_epoch, t_epoch_start = time.time(), t
-        if t % args.checkpoint_every == 0 or t == args.total_steps or stop:
-            checkpoint()
-        if stop:
-            writer.close()
-            raise RunError(f"stopped by signal {signal.Signals(stop[0]).name} at step {t}; checkpoint written, "
-                           f"continue with the same command plus --resume", EXIT_INTERRUPTED)
+            if t % args.steps_per_epoch == 0:
+                epoch = t // args.steps_per_epoch
+                sps = (t - t_epoch_start) / (time.time() - t_epoch)
+                stats = reduce_logs(agent, t)
+                row = {"epoch": epoch, "step": t}
+                for k, v in stats.items():
+                    writer.add_scalar(k, v, t)
+                    row[k.split("/", 1)[1]] = v
+                writer.add_scalar("charts/SPS", sps, t)
+                row.update(SPS=sps, time=elapsed + time.time() - t_start)  # time: before this epoch's evaluation
+                for done in evaluator.submit(agent, row):
+                    write_row(*done)
+                t_epoch, t_epoch_start = time.time(), t
+            if t % args.checkpoint_every == 0 or t == args.total_steps or stop:
+                checkpoint()
+            if stop:
+                writer.close()
+                raise RunError(f"stopped by signal {signal.Signals(stop[0]).name} at step {t}; checkpoint written, "
+                               f"continue with the same command plus --resume", EXIT_INTERRUPTED)
+    finally:
+        try:  # keep an evaluation that finished before an error
+            for done in evaluator.flush():
+                write_row(*done)
+        except RunError:
+            pass
+        evaluator.close()
 
     writer.close()
     atomic_save({"actor": agent.actor.state_dict(), "qf": agent.qf.state_dict(), "config": config},

@@ -64,13 +64,14 @@ def test_prev_update_every_1_previous_critic_equals_critic_at_every_loss():
 
 
 def critic_grads_and_reference(kink, kappa=2.0):
-    """SARC's critic gradient from Agent.update vs the hand-derived one from a fresh copy."""
+    """The gradient of SARC's critic loss (what Agent.update steps on) vs the hand-derived one
+    from a fresh copy; and the statistics the loss logs."""
     agent = make_agent(sarc, "--kink-grad", str(kink), "--kappa", str(kappa))
     ref_actor, ref_qf, ref_targ = (copy.deepcopy(m) for m in (agent.actor, agent.qf, agent.qf_targ))
     o, a, r, o2, d = batch = random_batch(42)
     torch.manual_seed(7)
-    agent.update(batch, 0)
-    got = [p.grad.clone() for p in agent.qf.parameters()]
+    qf_loss, stats = agent.critic_loss(*batch, agent.log_alpha.detach().exp())
+    got = torch.autograd.grad(qf_loss, agent.q_params)
     torch.manual_seed(7)  # same policy noise for the target action
     with torch.no_grad():
         a2, logp = ref_actor(o2)
@@ -78,26 +79,26 @@ def critic_grads_and_reference(kink, kappa=2.0):
     q = ref_qf(o, a)
     base = ((q - y) ** 2).mean(1).sum() + (kappa + 1) * (q - y).abs().mean(1).sum()
     logged = (2 * kappa + 1) * (q - y).abs().mean(1).sum().item()  # q_prev == q, so |y - q_prev| = |q - y|
-    return agent, got, ref_qf, base, q, logged
+    return stats, got, ref_qf, base, q, logged
 
 
 def test_kink_grad_0_gradient_is_mse_plus_l1():
-    agent, got, ref_qf, base, _, logged = critic_grads_and_reference(0.0)
+    stats, got, ref_qf, base, _, logged = critic_grads_and_reference(0.0)
     want = torch.autograd.grad(base, list(ref_qf.parameters()))
     for g, w in zip(got, want):
         torch.testing.assert_close(g, w, rtol=1e-5, atol=1e-6)
-    assert agent.logs["losses/retro_loss"][-1].item() == pytest.approx(logged, rel=1e-5)
+    assert stats["retro_loss"].item() == pytest.approx(logged, rel=1e-5)
 
 
 def test_kink_grad_1_gradient_adds_minus_kappa_over_b_per_prediction():
-    agent, got, ref_qf, base, q, logged = critic_grads_and_reference(1.0)
+    stats, got, ref_qf, base, q, logged = critic_grads_and_reference(1.0)
     # the extra term's gradient is -kappa/B on every prediction of both critics
     want = torch.autograd.grad(base - 2.0 * q.sum() / B, list(ref_qf.parameters()), retain_graph=True)
     for g, w in zip(got, want):
         torch.testing.assert_close(g, w, rtol=1e-5, atol=1e-6)
     plain = torch.autograd.grad(base, list(ref_qf.parameters()))
     assert not all(torch.allclose(g, p) for g, p in zip(got, plain))  # the kink really matters
-    assert agent.logs["losses/retro_loss"][-1].item() == pytest.approx(logged, rel=1e-5)
+    assert stats["retro_loss"].item() == pytest.approx(logged, rel=1e-5)
 
 
 def test_prev_update_every_5_lags():
