@@ -539,7 +539,8 @@ class Evaluator:
     in-process one would, so the numbers are the same either way (tests/test_sac_sarc.py).
 
     submit(agent, row) returns the (row, evaluation) pairs finished so far: in a child process,
-    the previous epoch's; in this process, this epoch's. flush() waits for the one in flight."""
+    the previous epoch's; in this process, this epoch's. flush() waits for the one in flight;
+    after it, test_env_rng is the test env's RNG state for a checkpoint."""
 
     def __init__(self, args, dims, test_env_rng=None):
         self.args, self.pending, self.proc = args, None, None
@@ -549,20 +550,21 @@ class Evaluator:
             self.proc = ctx.Process(target=eval_worker, args=(child, args, dims, test_env_rng), daemon=True)
             self.proc.start()
             child.close()
-            self.test_env_rng = self._receive()
+            self.starting = True  # its first message, once started: the test env's RNG state
         else:
             self.test_env = envs.make_env(args.env, args.seed + 10_000)
             if test_env_rng is not None:
                 envs.set_rng_state(self.test_env, test_env_rng)
             self.test_env_rng = envs.get_rng_state(self.test_env)
 
-    def _receive(self):
+    def _talk(self, send=None):
+        """Send a snapshot, or receive a result; a dead child is a RunError."""
         try:
-            return self.conn.recv()
+            return self.conn.recv() if send is None else self.conn.send(send)
         except (EOFError, OSError):
             self.proc.join(5)
             raise RunError(f"the evaluation process exited (code {self.proc.exitcode}), see its message above; "
-                           "the last checkpoint stays on disk (--no-eval-process evaluates in this process)")
+                           "the last checkpoint stays on disk (--no-eval-process evaluates in this process)", 1)
 
     def submit(self, agent, row):
         if self.proc is None:
@@ -570,15 +572,17 @@ class Evaluator:
             self.test_env_rng = envs.get_rng_state(self.test_env)
             return [(row, evals)]
         done = self.flush()
-        self.conn.send({name: {k: v.detach().cpu().numpy() for k, v in getattr(agent, name).state_dict().items()}
-                        for name in ("actor", "qf")})
+        self._talk({name: {k: v.detach().cpu().numpy() for k, v in getattr(agent, name).state_dict().items()}
+                    for name in ("actor", "qf")})
         self.pending = row
         return done
 
     def flush(self):
+        if self.proc is not None and self.starting:
+            self.test_env_rng, self.starting = self._talk(), False
         if self.pending is None:
             return []
-        evals, self.test_env_rng = self._receive()
+        evals, self.test_env_rng = self._talk()
         row, self.pending = self.pending, None
         return [(row, evals)]
 

@@ -23,9 +23,11 @@ progress.csv (steps per second of an epoch, evaluation and logging excluded) for
 the first one with updates. SB3 runs in a child process on envs.make_env('walker-walk', seed),
 timed by a callback between the same step counts.
 
-Evaluation overhead: sac.py at the paper's cadence (--steps-per-epoch 4000, --eval-episodes 10)
-against --eval-episodes 0, as the ratio of the training-loop wall time (progress.csv's time column
-at the last epoch).
+Evaluation overhead: sac.py at the paper's cadence (--steps-per-epoch 4000, --eval-episodes 10),
+with the test episodes in a child process (the default) and in the training process
+(--no-eval-process), against --eval-episodes 0: the ratio of the training-loop wall time over
+three epochs (progress.csv's time column at the last epoch, which includes the waits for the
+first two evaluations and the first two evaluations themselves in the in-process case).
 
 Threads: --threads 1 (default) runs every process with OMP_NUM_THREADS=MKL_NUM_THREADS=1, the
 same for ours and SB3; on a machine shared with other jobs (or in a sweep of parallel runs) a
@@ -51,6 +53,9 @@ SB3 = ("sb3_sac", "sb3_td3")
 LABELS = {"sac": "sac.py", "sarc": "sarc.py", "td3": "td3.py", "ddpg": "ddpg.py",
           "sb3_sac": "SB3 SAC", "sb3_td3": "SB3 TD3"}
 RANDOM_STEPS = 1000  # uniform random actions, no gradient step (ours: start_steps = update_after)
+EVAL_VARIANTS = (("eval10", 10, True, "test episodes in a child process"),  # (key, episodes, child, label)
+                 ("eval10_inline", 10, False, "test episodes in process (--no-eval-process)"),
+                 ("eval0", 0, True, "--eval-episodes 0"))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -126,7 +131,7 @@ def child_env(threads):
     return env
 
 
-def run_ours(algo, seed, cfg, tmp, extra=(), steps_per_epoch=None, eval_episodes=0):
+def run_ours(algo, seed, cfg, tmp, extra=(), steps_per_epoch=None, eval_episodes=0, eval_process=True):
     """Returns (progress rows, other load). Raises RuntimeError with the script's stderr tail."""
     spe = steps_per_epoch or cfg.steps_per_epoch
     logdir = tempfile.mkdtemp(prefix=f"{algo}_", dir=tmp)
@@ -134,7 +139,8 @@ def run_ours(algo, seed, cfg, tmp, extra=(), steps_per_epoch=None, eval_episodes
            "--total-steps", str(cfg.total_steps if steps_per_epoch is None else cfg.eval_total_steps),
            "--start-steps", str(RANDOM_STEPS), "--update-after", str(RANDOM_STEPS),
            "--eval-episodes", str(eval_episodes), "--steps-per-epoch", str(spe),
-           "--logdir", logdir, "--exp-name", "bench", "--device", "cpu", *extra]
+           "--logdir", logdir, "--exp-name", "bench", "--device", "cpu",
+           *([] if eval_process else ["--no-eval-process"]), *extra]
     before = _cpu_counters()
     proc = subprocess.run(cmd, cwd=ROOT, env=child_env(cfg.threads), capture_output=True, text=True)
     load = other_load(before, _cpu_counters())
@@ -187,6 +193,8 @@ def sb3_child(algo, env_id, seed, warm, measure):
         n = env.action_space.shape[0]
         model = TD3("MlpPolicy", env, action_noise=NormalActionNoise(np.zeros(n), 0.1 * np.ones(n)), policy_delay=2,
                     target_policy_noise=0.2, target_noise_clip=0.5, **common)
+    from stable_baselines3.common.logger import Logger
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no SB3-<date> folder in /tmp
     clock = Clock()
     # +1: the step at warm + measure must also have been trained on, like the others before it
     model.learn(total_timesteps=warm + measure + 1, callback=clock)
@@ -225,7 +233,7 @@ def parse_args(argv=None):
         p.error(f"--warm-steps and --measure-steps must be multiples of {cfg.steps_per_epoch}")
     cfg.first_measured = RANDOM_STEPS + cfg.warm_steps
     cfg.total_steps = cfg.first_measured + cfg.measure_steps
-    cfg.eval_total_steps = 8000  # two epochs of 4000 steps: two evaluations of 10 episodes
+    cfg.eval_total_steps = 12000  # three epochs of 4000 steps, each evaluated with 10 episodes
     return cfg
 
 
@@ -273,14 +281,15 @@ def main(argv=None):
                       f"(other load {l:.2f} cores, {time.time() - t_start:.0f}s)", flush=True)
         evals = None
         if not cfg.no_eval and os.path.exists(os.path.join(ROOT, "sac.py")):
-            evals = {"eval10": [], "eval0": [], "load": []}
+            evals = {key: [] for key, *_ in EVAL_VARIANTS}
+            evals["load"] = []
             for r in range(cfg.eval_repeats):
-                for key, n in (("eval10", 10), ("eval0", 0)):
+                for key, n, child, what in EVAL_VARIANTS:
                     rows, l = run_ours("sac", r, cfg, tmp, extra=shlex.split(cfg.script_args), steps_per_epoch=4000,
-                                       eval_episodes=n)
+                                       eval_episodes=n, eval_process=child)
                     evals[key].append(last_time(rows))
                     evals["load"].append(l)
-                    print(f"  eval overhead {r + 1}/{cfg.eval_repeats}  sac.py --eval-episodes {n:2d}: "
+                    print(f"  eval overhead {r + 1}/{cfg.eval_repeats}  sac.py {what}: "
                           f"{evals[key][-1]:.1f}s for {cfg.eval_total_steps} steps (other load {l:.2f} cores)", flush=True)
 
     print()
@@ -299,9 +308,12 @@ def main(argv=None):
             extra = f"   (wall time sarc/sac {1 / r:.3f})" if (num, den) == ("sarc", "sac") and r else ""
             print(f"  {what:18s} {fmt(r, '.3f')}{extra}")
     if evals:
-        w10, w0 = median(evals["eval10"]), median(evals["eval0"])
-        print(f"\nevaluation overhead (sac.py, 10 test episodes every 4000 steps, {cfg.eval_total_steps} steps): "
-              f"wall time {w10:.1f}s vs {w0:.1f}s without = x{w10 / w0:.3f} (+{100 * (w10 / w0 - 1):.1f}%)")
+        w0 = median(evals["eval0"])
+        print(f"\nevaluation overhead (sac.py, 10 test episodes every 4000 steps, {cfg.eval_total_steps} steps; "
+              f"training-loop wall time against {w0:.1f}s without evaluation):")
+        for key, n, child, what in EVAL_VARIANTS[:2]:
+            w = median(evals[key])
+            print(f"  {what:38s} {w:6.1f}s = x{w / w0:.3f} (+{100 * (w / w0 - 1):.1f}%)")
     busy = [x for a in algos for x in load[a]]
     if busy and max(busy) > 0.2:
         print(f"\nnote: other processes used up to {max(busy):.2f} cores during the measurements; "

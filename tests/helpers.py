@@ -6,9 +6,11 @@ import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-# Two tiny epochs: random actions for 100 steps, then updates in blocks of 50.
+# Two tiny epochs: random actions for 100 steps, then updates in blocks of 50; evaluation in this
+# process (a child process costs a few seconds of start-up; tests/test_eval_compile.py covers it).
 TINY = ["--total-steps", "400", "--steps-per-epoch", "200", "--start-steps", "100", "--update-after", "100",
-        "--update-every", "50", "--eval-episodes", "1", "--max-ep-len", "100", "--batch-size", "32"]
+        "--update-every", "50", "--eval-episodes", "1", "--max-ep-len", "100", "--batch-size", "32",
+        "--no-eval-process"]
 WALL_CLOCK = ("SPS", "time")
 
 

@@ -1,6 +1,7 @@
 """scripts/bench.py: its progress.csv parsing, ratios and table, without running any training
 (the measurements are stubbed); `python scripts/bench.py --quick` is the real thing."""
 import os
+import re
 import sys
 import types
 
@@ -42,9 +43,10 @@ def test_step_budget():
 def test_table_from_stubbed_measurements(monkeypatch, capsys):
     speeds = {"sac": 300.0, "sarc": 290.0, "td3": 400.0, "ddpg": 420.0, "sb3_sac": 100.0, "sb3_td3": 160.0}
 
-    def fake_ours(algo, seed, cfg, tmp, extra=(), steps_per_epoch=None, eval_episodes=0):
-        if steps_per_epoch == 4000:  # evaluation-overhead pair: wall time 108 s vs 100 s
-            return [{"step": "8000", "SPS": "1", "time": "108" if eval_episodes else "100"}], 0.0
+    def fake_ours(algo, seed, cfg, tmp, extra=(), steps_per_epoch=None, eval_episodes=0, eval_process=True):
+        if steps_per_epoch == 4000:  # evaluation overhead: wall time 102 s (child), 112 s (in process), 100 s
+            wall = 100 if not eval_episodes else 102 if eval_process else 112
+            return [{"step": "12000", "SPS": "1", "time": str(wall)}], 0.0
         s = speeds[algo] * (1 + 0.01 * seed)
         return rows((1000, 1e4), (2000, s), (3000, s), (4000, s)), 0.0
 
@@ -59,4 +61,5 @@ def test_table_from_stubbed_measurements(monkeypatch, capsys):
     assert "sac.py / SB3 SAC   3.000" in out
     assert "td3.py / SB3 TD3   2.500" in out
     assert "sarc.py / sac.py   0.967" in out
-    assert "x1.080 (+8.0%)" in out
+    assert re.search(r"test episodes in a child process +102.0s = x1.020 \(\+2.0%\)", out)
+    assert re.search(r"test episodes in process \(--no-eval-process\) +112.0s = x1.120 \(\+12.0%\)", out)

@@ -122,6 +122,7 @@ BAD_INPUT = [
     (["--batch-size", "many"], "expected int, got 'many'"),
     (["--update-every", "5", "--policy-delay", "2"], "--update-every must be a multiple of --policy-delay"),
     (["--resume"], "no usable checkpoint"),
+    (["--cudagraphs", "--device", "cpu"], "--cudagraphs needs a CUDA device"),
 ]
 
 
@@ -135,7 +136,7 @@ def test_bad_input_one_line_exit_2(tmp_path, capsys, flags, message):
     assert len(err.strip().splitlines()) == 1, err
 
 
-@pytest.mark.parametrize("flags,message", [BAD_INPUT[0], BAD_INPUT[1], BAD_INPUT[-1]])
+@pytest.mark.parametrize("flags,message", [BAD_INPUT[0], BAD_INPUT[1], BAD_INPUT[-2], BAD_INPUT[-1]])
 def test_bad_input_as_a_user_runs_it(tmp_path, flags, message):
     p = run_script("sarc.py", tmp_path, "--env", "Pendulum-v1", *flags, check=False)
     assert p.returncode == 2 and message in p.stderr and "Traceback" not in p.stderr

@@ -1,0 +1,70 @@
+"""The speed paths change how the arithmetic runs, not its results: evaluation in a child process
+(--eval-process, the default) and torch.compile (--compile)."""
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+import ddpg
+import sac
+import sarc
+import td3
+from helpers import TINY, read_progress, run_dir, run_script
+
+MODULES = {"sac.py": sac, "sarc.py": sarc, "td3.py": td3, "ddpg.py": ddpg}
+
+
+@pytest.mark.parametrize("script", list(MODULES))
+def test_evaluation_in_a_child_process_gives_the_same_rows(tmp_path, script):
+    flags = [f for f in TINY if f != "--no-eval-process"] + ["--env", "Pendulum-v1", "--eval-episodes", "2"]
+    run_script(script, tmp_path, *flags, "--exp-name", "child")
+    run_script(script, tmp_path, *flags, "--no-eval-process", "--exp-name", "inline")
+    child, inline = (read_progress(run_dir(tmp_path, "Pendulum-v1", n)) for n in ("child", "inline"))
+    assert len(child) == 2 and "test_return" in child[0] and "q_error" in child[1]
+    assert child == inline
+    assert child[0]["test_return"] != child[1]["test_return"]  # two different snapshots were evaluated
+
+
+def test_a_dead_evaluation_process_is_a_clear_error():
+    args = sac.parse_args(["--env", "Pendulum-v1", "--eval-episodes", "1", "--max-ep-len", "20"])
+    agent = sac.Agent(3, 1, -2 * np.ones(1), 2 * np.ones(1), args, torch.device("cpu"))
+    evaluator = sac.Evaluator(args, (3, 1, -2 * np.ones(1), 2 * np.ones(1)))
+    try:
+        assert evaluator.submit(agent, {"epoch": 1, "step": 20}) == []  # in flight
+        (row, evals), = evaluator.submit(agent, {"epoch": 2, "step": 40})
+        assert row["epoch"] == 1 and set(evals) >= {"test_return", "q_error"}
+        evaluator.proc.kill()
+        evaluator.proc.join()
+        with pytest.raises(sac.RunError, match="the evaluation process exited"):
+            evaluator.flush()
+    finally:
+        evaluator.close()
+
+
+def random_batch(seed, obs=5, act=2, b=16):
+    g = torch.Generator().manual_seed(seed)
+    return (torch.randn(b, obs, generator=g), torch.rand(b, act, generator=g) * 2 - 1, torch.randn(b, generator=g),
+            torch.randn(b, obs, generator=g), (torch.rand(b, generator=g) < 0.2).float())
+
+
+@pytest.mark.parametrize("module", [sarc, td3])
+def test_compiled_update_equals_eager_update(module):
+    """--compile on CPU (inductor): the same parameters after a few gradient steps, to float
+    rounding; fallback_random makes it draw the same noise."""
+    agents = []
+    for flags in ([], ["--compile"]):
+        torch.manual_seed(0)
+        args = module.parse_args(["--batch-size", "16", *flags])
+        agents.append(module.Agent(5, 2, -np.ones(2), np.ones(2), args, torch.device("cpu")))
+    eager, compiled = agents
+    start = copy.deepcopy(eager.actor)
+    for step in range(4):
+        for agent in agents:
+            torch.manual_seed(step)
+            agent.update(random_batch(step), step)
+    for a, b in [(eager.actor, compiled.actor), (eager.qf, compiled.qf), (eager.qf_targ, compiled.qf_targ)]:
+        for p, q in zip(a.parameters(), b.parameters()):
+            torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-4)
+    moved = max((p - q).abs().max().item() for p, q in zip(eager.actor.parameters(), start.parameters()))
+    assert moved > 1e-3  # the steps did change the actor
