@@ -25,9 +25,10 @@ timed by a callback between the same step counts.
 
 Evaluation overhead: sac.py at the paper's cadence (--steps-per-epoch 4000, --eval-episodes 10),
 with the test episodes in a child process (the default) and in the training process
-(--no-eval-process), against --eval-episodes 0: the ratio of the training-loop wall time over
-three epochs (progress.csv's time column at the last epoch, which includes the waits for the
-first two evaluations and the first two evaluations themselves in the in-process case).
+(--no-eval-process). Measured inside each run, so that drifts in machine speed between runs
+cancel: progress.csv's time column (training-loop wall time at the end of an epoch, before its
+evaluation) advances by the previous epoch's evaluation (in process) or the wait for it (child)
+plus this epoch's training time, steps / SPS. Overhead = the sum of the former over the latter.
 
 Threads: --threads 1 (default) runs every process with OMP_NUM_THREADS=MKL_NUM_THREADS=1, the
 same for ours and SB3; on a machine shared with other jobs (or in a sweep of parallel runs) a
@@ -53,9 +54,8 @@ SB3 = ("sb3_sac", "sb3_td3")
 LABELS = {"sac": "sac.py", "sarc": "sarc.py", "td3": "td3.py", "ddpg": "ddpg.py",
           "sb3_sac": "SB3 SAC", "sb3_td3": "SB3 TD3"}
 RANDOM_STEPS = 1000  # uniform random actions, no gradient step (ours: start_steps = update_after)
-EVAL_VARIANTS = (("eval10", 10, True, "test episodes in a child process"),  # (key, episodes, child, label)
-                 ("eval10_inline", 10, False, "test episodes in process (--no-eval-process)"),
-                 ("eval0", 0, True, "--eval-episodes 0"))
+EVAL_VARIANTS = (("child", True, "test episodes in a child process (default)"),  # (key, child process, label)
+                 ("inline", False, "test episodes in process (--no-eval-process)"))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -79,11 +79,17 @@ def steady_sps(rows, first_step):
     return steps / seconds
 
 
-def last_time(rows):
-    """Training-loop wall time at the last progress.csv row (its 'time' column)."""
-    if not rows:
-        raise ValueError("empty progress.csv")
-    return float(rows[-1]["time"])
+def eval_overhead(rows):
+    """Fraction of wall time the training process spent on evaluation, from progress.csv rows:
+    for each epoch after the first, (time - previous time) - steps / SPS, over steps / SPS."""
+    spent = train = 0.0
+    for prev, row in zip(rows, rows[1:]):
+        seconds = (int(float(row["step"])) - int(float(prev["step"]))) / float(row["SPS"])
+        spent += float(row["time"]) - float(prev["time"]) - seconds
+        train += seconds
+    if train == 0:
+        raise ValueError("need at least two progress.csv rows")
+    return spent / train
 
 
 def paired_ratio(num, den):
@@ -233,7 +239,7 @@ def parse_args(argv=None):
         p.error(f"--warm-steps and --measure-steps must be multiples of {cfg.steps_per_epoch}")
     cfg.first_measured = RANDOM_STEPS + cfg.warm_steps
     cfg.total_steps = cfg.first_measured + cfg.measure_steps
-    cfg.eval_total_steps = 12000  # three epochs of 4000 steps, each evaluated with 10 episodes
+    cfg.eval_total_steps = 16000  # four epochs of 4000 steps: the waits for three evaluations are measured
     return cfg
 
 
@@ -284,13 +290,13 @@ def main(argv=None):
             evals = {key: [] for key, *_ in EVAL_VARIANTS}
             evals["load"] = []
             for r in range(cfg.eval_repeats):
-                for key, n, child, what in EVAL_VARIANTS:
+                for key, child, what in EVAL_VARIANTS:
                     rows, l = run_ours("sac", r, cfg, tmp, extra=shlex.split(cfg.script_args), steps_per_epoch=4000,
-                                       eval_episodes=n, eval_process=child)
-                    evals[key].append(last_time(rows))
+                                       eval_episodes=10, eval_process=child)
+                    evals[key].append(eval_overhead(rows))
                     evals["load"].append(l)
-                    print(f"  eval overhead {r + 1}/{cfg.eval_repeats}  sac.py {what}: "
-                          f"{evals[key][-1]:.1f}s for {cfg.eval_total_steps} steps (other load {l:.2f} cores)", flush=True)
+                    print(f"  eval overhead {r + 1}/{cfg.eval_repeats}  sac.py, {what}: +{100 * evals[key][-1]:.1f}% "
+                          f"(other load {l:.2f} cores)", flush=True)
 
     print()
     print(f"{'':10s} {'steps/s':>9s} {'ms/step':>8s} {'other load':>10s}  gradient steps")
@@ -308,12 +314,10 @@ def main(argv=None):
             extra = f"   (wall time sarc/sac {1 / r:.3f})" if (num, den) == ("sarc", "sac") and r else ""
             print(f"  {what:18s} {fmt(r, '.3f')}{extra}")
     if evals:
-        w0 = median(evals["eval0"])
-        print(f"\nevaluation overhead (sac.py, 10 test episodes every 4000 steps, {cfg.eval_total_steps} steps; "
-              f"training-loop wall time against {w0:.1f}s without evaluation):")
-        for key, n, child, what in EVAL_VARIANTS[:2]:
-            w = median(evals[key])
-            print(f"  {what:38s} {w:6.1f}s = x{w / w0:.3f} (+{100 * (w / w0 - 1):.1f}%)")
+        print(f"\nevaluation overhead (sac.py, 10 test episodes every 4000 steps; wall time spent on evaluation "
+              f"over training time, within each run):")
+        for key, child, what in EVAL_VARIANTS:
+            print(f"  {what:46s} +{100 * median(evals[key]):.1f}%")
     busy = [x for a in algos for x in load[a]]
     if busy and max(busy) > 0.2:
         print(f"\nnote: other processes used up to {max(busy):.2f} cores during the measurements; "

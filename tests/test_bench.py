@@ -25,8 +25,16 @@ def test_steady_sps_skips_early_epochs_and_weights_by_time():
         bench.steady_sps(r, 4000)
 
 
-def test_last_time_and_ratios():
-    assert bench.last_time(rows((1000, 1.0), (2000, 1.0))) == 20.0
+def test_eval_overhead_from_time_and_sps_columns():
+    # epochs of 1000 steps at 100 steps/s (10 s); the evaluations before epochs 2 and 3 took 1 s and 3 s
+    r = [{"step": "1000", "SPS": "100", "time": "12"}, {"step": "2000", "SPS": "100", "time": "23"},
+         {"step": "3000", "SPS": "50", "time": "46"}]
+    assert bench.eval_overhead(r) == pytest.approx((1 + 3) / (10 + 20))
+    with pytest.raises(ValueError):
+        bench.eval_overhead(r[:1])
+
+
+def test_ratios():
     assert bench.paired_ratio([2.0, 3.0, 10.0], [1.0, 1.0, 1.0]) == 3.0
     assert bench.paired_ratio([2.0, None], [1.0, 4.0]) == 2.0
     assert bench.paired_ratio([None], [1.0]) is None
@@ -44,9 +52,9 @@ def test_table_from_stubbed_measurements(monkeypatch, capsys):
     speeds = {"sac": 300.0, "sarc": 290.0, "td3": 400.0, "ddpg": 420.0, "sb3_sac": 100.0, "sb3_td3": 160.0}
 
     def fake_ours(algo, seed, cfg, tmp, extra=(), steps_per_epoch=None, eval_episodes=0, eval_process=True):
-        if steps_per_epoch == 4000:  # evaluation overhead: wall time 102 s (child), 112 s (in process), 100 s
-            wall = 100 if not eval_episodes else 102 if eval_process else 112
-            return [{"step": "12000", "SPS": "1", "time": str(wall)}], 0.0
+        if steps_per_epoch == 4000:  # evaluation overhead: 20 s epochs, 0.4 s (child) or 2.4 s (in process) evaluations
+            ev = 0.4 if eval_process else 2.4
+            return [{"step": str(4000 * k), "SPS": "200", "time": str(20 * k + ev * (k - 1))} for k in (1, 2, 3)], 0.0
         s = speeds[algo] * (1 + 0.01 * seed)
         return rows((1000, 1e4), (2000, s), (3000, s), (4000, s)), 0.0
 
@@ -61,5 +69,5 @@ def test_table_from_stubbed_measurements(monkeypatch, capsys):
     assert "sac.py / SB3 SAC   3.000" in out
     assert "td3.py / SB3 TD3   2.500" in out
     assert "sarc.py / sac.py   0.967" in out
-    assert re.search(r"test episodes in a child process +102.0s = x1.020 \(\+2.0%\)", out)
-    assert re.search(r"test episodes in process \(--no-eval-process\) +112.0s = x1.120 \(\+12.0%\)", out)
+    assert re.search(r"test episodes in a child process \(default\) +\+2.0%", out)
+    assert re.search(r"test episodes in process \(--no-eval-process\) +\+12.0%", out)
