@@ -29,7 +29,7 @@ import torch.nn.functional as F
 import envs
 
 ALGO = os.path.splitext(os.path.basename(__file__))[0]
-EXIT_BAD_INPUT, EXIT_NON_FINITE, EXIT_CHECKPOINT_FAILED, EXIT_INTERRUPTED = 2, 3, 4, 75
+EXIT_BAD_INPUT, EXIT_NON_FINITE, EXIT_CHECKPOINT_FAILED, EXIT_INTERRUPTED, EXIT_EVAL_FAILED = 2, 3, 4, 75, 1
 # Flags that may change when a run is resumed; every other flag must match the checkpoint.
 # (--compile, --cudagraphs and --eval-process change how the same arithmetic runs, not what it computes.)
 RESUMABLE_FLAGS = {"total_steps", "resume", "checkpoint_every", "device", "logdir", "compile", "cudagraphs",
@@ -508,7 +508,8 @@ class Evaluator:
         except (EOFError, OSError):
             self.proc.join(5)
             raise RunError(f"the evaluation process exited (code {self.proc.exitcode}), see its message above; "
-                           "the last checkpoint stays on disk (--no-eval-process evaluates in this process)", 1)
+                           "the last checkpoint stays on disk (--no-eval-process evaluates in this process)",
+                           EXIT_EVAL_FAILED)
 
     def submit(self, agent, row):
         if self.proc is None:

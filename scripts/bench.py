@@ -3,6 +3,7 @@
     pip install -r requirements-bench.txt      # stable-baselines3, torch kept at the pinned build
     python scripts/bench.py                    # about 5-8 minutes on a quiet 2-core machine
     python scripts/bench.py --quick            # about 1 minute: one repeat, short runs, no eval part
+    git worktree add /tmp/base HEAD~3 && python scripts/bench.py --baseline /tmp/base   # before/after
 
 Measures steady-state environment steps per second once gradient steps have started, with
 start-up (imports, env construction, buffer allocation), the random-action phase and the first
@@ -29,6 +30,9 @@ with the test episodes in a child process (the default) and in the training proc
 cancel: progress.csv's time column (training-loop wall time at the end of an epoch, before its
 evaluation) advances by the previous epoch's evaluation (in process) or the wait for it (child)
 plus this epoch's training time, steps / SPS. Overhead = the sum of the former over the latter.
+
+--baseline DIR also measures DIR's sac.py ... ddpg.py (another checkout, e.g. a git worktree of an
+older commit), interleaved with these, and prints this checkout's speed over the baseline's.
 
 Threads: --threads 1 (default) runs every process with OMP_NUM_THREADS=MKL_NUM_THREADS=1, the
 same for ours and SB3; on a machine shared with other jobs (or in a sweep of parallel runs) a
@@ -130,6 +134,10 @@ def other_load(before, after):
 # ---------------------------------------------------------------------------------------------
 # One measurement = one fresh process
 # ---------------------------------------------------------------------------------------------
+def label(algo):
+    return f"{LABELS[algo[5:]]} (base)" if algo.startswith("base:") else LABELS[algo]
+
+
 def child_env(threads):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     if threads > 0:
@@ -138,17 +146,21 @@ def child_env(threads):
 
 
 def run_ours(algo, seed, cfg, tmp, extra=(), steps_per_epoch=None, eval_episodes=0, eval_process=True):
-    """Returns (progress rows, other load). Raises RuntimeError with the script's stderr tail."""
+    """Returns (progress rows, other load). Raises RuntimeError with the script's stderr tail.
+    algo "base:sac" is the --baseline checkout's sac.py."""
+    root = ROOT
+    if algo.startswith("base:"):
+        root, algo = cfg.baseline, algo[len("base:"):]
     spe = steps_per_epoch or cfg.steps_per_epoch
     logdir = tempfile.mkdtemp(prefix=f"{algo}_", dir=tmp)
-    cmd = [sys.executable, os.path.join(ROOT, f"{algo}.py"), "--env", cfg.env, "--seed", str(seed),
+    cmd = [sys.executable, os.path.join(root, f"{algo}.py"), "--env", cfg.env, "--seed", str(seed),
            "--total-steps", str(cfg.total_steps if steps_per_epoch is None else cfg.eval_total_steps),
            "--start-steps", str(RANDOM_STEPS), "--update-after", str(RANDOM_STEPS),
            "--eval-episodes", str(eval_episodes), "--steps-per-epoch", str(spe),
            "--logdir", logdir, "--exp-name", "bench", "--device", "cpu",
            *([] if eval_process else ["--no-eval-process"]), *extra]
     before = _cpu_counters()
-    proc = subprocess.run(cmd, cwd=ROOT, env=child_env(cfg.threads), capture_output=True, text=True)
+    proc = subprocess.run(cmd, cwd=root, env=child_env(cfg.threads), capture_output=True, text=True)
     load = other_load(before, _cpu_counters())
     if proc.returncode != 0:
         raise RuntimeError(f"{algo}.py exited {proc.returncode}: {proc.stderr.strip()[-800:]}")
@@ -224,6 +236,7 @@ def parse_args(argv=None):
     a("--no-eval", action="store_true", help="skip the evaluation-overhead measurement")
     a("--eval-repeats", type=int, default=1, help="interleaved repeats of the evaluation-overhead pair")
     a("--script-args", default="", help="extra flags for sac.py/sarc.py/td3.py/ddpg.py, e.g. --script-args=--compile")
+    a("--baseline", metavar="DIR", help="also measure DIR's scripts (another checkout), interleaved, for before/after")
     a("--json", help="also write the raw numbers here")
     a("--_sb3-child", help=argparse.SUPPRESS)
     a("--seed", type=int, default=0, help=argparse.SUPPRESS)
@@ -248,6 +261,13 @@ def main(argv=None):
     if cfg._sb3_child:
         return sb3_child(cfg._sb3_child, cfg.env, cfg.seed, cfg._warm, cfg._measure)
     algos = [a for a in cfg.algos if a in SB3 or os.path.exists(os.path.join(ROOT, f"{a}.py"))]
+    if cfg.baseline:
+        if not os.path.isdir(cfg.baseline):
+            sys.exit(f"bench.py: --baseline {cfg.baseline}: no such directory")
+        cfg.baseline = os.path.abspath(cfg.baseline)
+        ours = [a for a in algos if a in OURS]
+        algos = [x for a in ours for x in (a, f"base:{a}") if x == a or os.path.exists(os.path.join(cfg.baseline, f"{a}.py"))
+                 ] + [a for a in algos if a in SB3]
     skipped = [a for a in cfg.algos if a not in algos]
     if any(a in SB3 for a in algos):
         try:
@@ -280,30 +300,31 @@ def main(argv=None):
                         sps[a][r] = steady_sps(rows, cfg.first_measured)
                 except (RuntimeError, ValueError, OSError, KeyError) as e:
                     errors[a] = str(e)
-                    print(f"  {LABELS[a]}: FAILED: {e}", file=sys.stderr, flush=True)
+                    print(f"  {label(a)}: FAILED: {e}", file=sys.stderr, flush=True)
                     continue
                 load[a].append(l)
-                print(f"  repeat {r + 1}/{cfg.repeats}  {LABELS[a]:8s} {sps[a][r]:7.1f} steps/s  "
+                print(f"  repeat {r + 1}/{cfg.repeats}  {label(a):14s} {sps[a][r]:7.1f} steps/s  "
                       f"(other load {l:.2f} cores, {time.time() - t_start:.0f}s)", flush=True)
         evals = None
         if not cfg.no_eval and os.path.exists(os.path.join(ROOT, "sac.py")):
             evals = {key: [] for key, *_ in EVAL_VARIANTS}
-            evals["load"] = []
+            evals.update(load=[], **{f"{key}_sps": [] for key, *_ in EVAL_VARIANTS})
             for r in range(cfg.eval_repeats):
                 for key, child, what in EVAL_VARIANTS:
                     rows, l = run_ours("sac", r, cfg, tmp, extra=shlex.split(cfg.script_args), steps_per_epoch=4000,
                                        eval_episodes=10, eval_process=child)
                     evals[key].append(eval_overhead(rows))
+                    evals[f"{key}_sps"].append(steady_sps(rows, 4000))  # training speed beside the evaluations
                     evals["load"].append(l)
-                    print(f"  eval overhead {r + 1}/{cfg.eval_repeats}  sac.py, {what}: +{100 * evals[key][-1]:.1f}% "
-                          f"(other load {l:.2f} cores)", flush=True)
+                    print(f"  eval overhead {r + 1}/{cfg.eval_repeats}  sac.py, {what}: +{100 * evals[key][-1]:.1f}%, "
+                          f"training {evals[f'{key}_sps'][-1]:.1f} steps/s (other load {l:.2f} cores)", flush=True)
 
     print()
-    print(f"{'':10s} {'steps/s':>9s} {'ms/step':>8s} {'other load':>10s}  gradient steps")
+    print(f"{'':14s} {'steps/s':>9s} {'ms/step':>8s} {'other load':>10s}  gradient steps")
     for a in algos:
         m = median(sps[a])
         sched = "1 after every env step" if a in SB3 else "50 after every 50 env steps"
-        print(f"{LABELS[a]:10s} {fmt(m, '9.1f')} {fmt(m and 1e3 / m, '8.2f')} {fmt(median(load[a]), '10.2f')}  {sched}"
+        print(f"{label(a):14s} {fmt(m, '9.1f')} {fmt(m and 1e3 / m, '8.2f')} {fmt(median(load[a]), '10.2f')}  {sched}"
               + ("  FAILED" if a in errors else ""))
     print("\nratios (median over repeats of the per-repeat ratio of steps/s):")
     for num, den, what in (("sac", "sb3_sac", "sac.py / SB3 SAC"), ("sarc", "sb3_sac", "sarc.py / SB3 SAC"),
@@ -313,11 +334,17 @@ def main(argv=None):
             r = paired_ratio(sps[num], sps[den])
             extra = f"   (wall time sarc/sac {1 / r:.3f})" if (num, den) == ("sarc", "sac") and r else ""
             print(f"  {what:18s} {fmt(r, '.3f')}{extra}")
+    for a in OURS:
+        base, sb3 = f"base:{a}", "sb3_sac" if a in ("sac", "sarc") else "sb3_td3"
+        if a in sps and base in sps:
+            vs_sb3 = f"   (base / {LABELS[sb3]} {fmt(paired_ratio(sps[base], sps[sb3]), '.3f')})" if sb3 in sps else ""
+            print(f"  {LABELS[a] + ' / base':18s} {fmt(paired_ratio(sps[a], sps[base]), '.3f')}{vs_sb3}")
     if evals:
         print(f"\nevaluation overhead (sac.py, 10 test episodes every 4000 steps; wall time spent on evaluation "
               f"over training time, within each run):")
         for key, child, what in EVAL_VARIANTS:
-            print(f"  {what:46s} +{100 * median(evals[key]):.1f}%")
+            print(f"  {what:46s} +{100 * median(evals[key]):.1f}%   (training meanwhile: "
+                  f"{median(evals[f'{key}_sps']):.1f} steps/s)")
     busy = [x for a in algos for x in load[a]]
     if busy and max(busy) > 0.2:
         print(f"\nnote: other processes used up to {max(busy):.2f} cores during the measurements; "

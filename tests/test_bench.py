@@ -69,5 +69,23 @@ def test_table_from_stubbed_measurements(monkeypatch, capsys):
     assert "sac.py / SB3 SAC   3.000" in out
     assert "td3.py / SB3 TD3   2.500" in out
     assert "sarc.py / sac.py   0.967" in out
-    assert re.search(r"test episodes in a child process \(default\) +\+2.0%", out)
+    assert re.search(r"test episodes in a child process \(default\) +\+2.0% +\(training meanwhile: 200.0 steps/s\)", out)
     assert re.search(r"test episodes in process \(--no-eval-process\) +\+12.0%", out)
+
+
+def test_baseline_checkout_is_interleaved_and_compared(monkeypatch, capsys, tmp_path):
+    for name in ("sac.py", "sarc.py"):  # the baseline checkout has two of the scripts
+        (tmp_path / name).write_text("")
+    calls = []
+
+    def fake_ours(algo, seed, cfg, tmp, extra=(), steps_per_epoch=None, eval_episodes=0, eval_process=True):
+        calls.append(algo)
+        s = 100.0 if algo.startswith("base:") else 150.0
+        return rows((1000, 1e4), (2000, s), (3000, s), (4000, s)), 0.0
+
+    monkeypatch.setattr(bench, "run_ours", fake_ours)
+    assert bench.main(["--repeats", "1", "--no-eval", "--algos", "sac", "sarc", "td3", "--baseline", str(tmp_path)]) == 0
+    assert calls == ["sac", "base:sac", "sarc", "base:sarc", "td3"]
+    out = capsys.readouterr().out
+    assert re.search(r"sarc.py \(base\) +100.0", out) and "sac.py / base      1.500" in out
+    assert "td3.py / base" not in out

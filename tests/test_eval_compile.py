@@ -36,8 +36,9 @@ def test_a_dead_evaluation_process_is_a_clear_error():
         assert row["epoch"] == 1 and set(evals) >= {"test_return", "q_error"}
         evaluator.proc.kill()
         evaluator.proc.join()
-        with pytest.raises(sac.RunError, match="the evaluation process exited"):
+        with pytest.raises(sac.RunError, match="the evaluation process exited") as e:
             evaluator.flush()
+        assert e.value.code == sac.EXIT_EVAL_FAILED == 1
     finally:
         evaluator.close()
 
