@@ -8,7 +8,7 @@
 Measures steady-state environment steps per second once gradient steps have started, with
 start-up (imports, env construction, buffer allocation), the random-action phase and the first
 epoch of updates excluded. Every measurement is a fresh process; the repeats are interleaved
-(sac, sarc, td3, ddpg, SB3 SAC, SB3 TD3, then again), and the table gives medians over repeats
+(sac, sarc, td3, ddpg, SB3 SAC, SB3 TD3, then again, each repeat's order rotated by two), and the table gives medians over repeats
 and ratios (the median over repeats of the per-repeat ratio, so slow drifts in machine load cancel).
 
 Matched settings: walker-walk, batch 100, 256x256 MLPs, lr 1e-3, gamma 0.99, polyak 0.995
@@ -289,7 +289,8 @@ def main(argv=None):
     t_start = time.time()
     with tempfile.TemporaryDirectory(prefix="sarc_bench_") as tmp:
         for r in range(cfg.repeats):
-            for a in algos:
+            k = 2 * r % len(algos)  # each repeat starts further down the list: no script always goes first
+            for a in algos[k:] + algos[:k]:
                 if a in errors:
                     continue
                 try:
