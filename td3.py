@@ -492,7 +492,7 @@ def eval_worker(conn, args, dims, test_env_rng):
 class Evaluator:
     """evaluate() once per epoch, by default in a child process on a snapshot of the actor and
     critics, so that the next epoch trains meanwhile: on one core the paper's 10 test episodes
-    per 4000 steps otherwise add ~12% to a run. The child's test env continues exactly where an
+    per 4000 steps otherwise add ~13% to a run. The child's test env continues exactly where an
     in-process one would, so the numbers are the same either way (tests/test_sac_sarc.py).
 
     submit(agent, row) returns the (row, evaluation) pairs finished so far: in a child process,
