@@ -482,11 +482,14 @@ def eval_worker(conn, args, dims, test_env_rng):
     if test_env_rng is not None:
         envs.set_rng_state(test_env, test_env_rng)
     agent = Agent(*dims, argparse.Namespace(**{**vars(args), "compile": False, "cudagraphs": False}), torch.device("cpu"))
-    conn.send(envs.get_rng_state(test_env))
-    while (snapshot := conn.recv()) is not None:
-        for name, state in snapshot.items():
-            getattr(agent, name).load_state_dict({k: torch.from_numpy(v) for k, v in state.items()})
-        conn.send((evaluate(agent, test_env, args), envs.get_rng_state(test_env)))
+    try:
+        conn.send(envs.get_rng_state(test_env))
+        while (snapshot := conn.recv()) is not None:
+            for name, state in snapshot.items():
+                getattr(agent, name).load_state_dict({k: torch.from_numpy(v) for k, v in state.items()})
+            conn.send((evaluate(agent, test_env, args), envs.get_rng_state(test_env)))
+    except (EOFError, OSError):  # the trainer is gone (killed): nothing left to report to
+        pass
 
 
 class Evaluator:

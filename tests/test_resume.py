@@ -47,6 +47,9 @@ def test_kill_9_after_second_checkpoint_then_resume_equals_uninterrupted(tmp_pat
     wait_for(os.path.join(path, "checkpoint.prev.pt"), proc)  # the second checkpoint replaced the first
     proc.kill()
     assert proc.wait() == -signal.SIGKILL
+    # the pipes reach EOF once the evaluation child, which inherited them, has exited as well
+    _, err = proc.communicate(timeout=60)
+    assert "Traceback" not in err, err
     assert not os.path.exists(os.path.join(path, "final_model.pt"))
     p = run_script("sarc.py", tmp_path, *ARGS, "--resume")
     assert "resumed" in p.stdout
