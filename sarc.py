@@ -514,6 +514,14 @@ def evaluate(agent, test_env, args):
             "q_error": float(np.mean((q0s - mcs) ** 2)), "q_s0a0": float(q0s.mean()), "mc_return": float(mcs.mean())}
 
 
+def make_test_env(args, rng_state=None):
+    """The test env: its own seed (seed + 10000); rng_state continues one from a checkpoint."""
+    test_env = envs.make_env(args.env, args.seed + 10_000)
+    if rng_state is not None:
+        envs.set_rng_state(test_env, rng_state)
+    return test_env
+
+
 def eval_worker(conn, args, dims, test_env_rng):
     """The child process of Evaluator: its own test env and CPU copy of the agent; evaluates each
     snapshot of the actor and critics it receives, until it receives None."""
@@ -521,9 +529,7 @@ def eval_worker(conn, args, dims, test_env_rng):
         signal.signal(sig, signal.SIG_IGN)
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
-    test_env = envs.make_env(args.env, args.seed + 10_000)
-    if test_env_rng is not None:
-        envs.set_rng_state(test_env, test_env_rng)
+    test_env = make_test_env(args, test_env_rng)
     agent = Agent(*dims, argparse.Namespace(**{**vars(args), "compile": False, "cudagraphs": False}), torch.device("cpu"))
     try:
         conn.send(envs.get_rng_state(test_env))
@@ -539,7 +545,7 @@ class Evaluator:
     """evaluate() once per epoch, by default in a child process on a snapshot of the actor and
     critics, so that the next epoch trains meanwhile: on one core the paper's 10 test episodes
     per 4000 steps otherwise add ~13% to a run. The child's test env continues exactly where an
-    in-process one would, so the numbers are the same either way (tests/test_sac_sarc.py).
+    in-process one would, so the numbers are the same either way (tests/test_eval_compile.py).
 
     submit(agent, row) returns the (row, evaluation) pairs finished so far: in a child process,
     the previous epoch's; in this process, this epoch's. flush() waits for the one in flight;
@@ -555,9 +561,7 @@ class Evaluator:
             child.close()
             self.starting = True  # its first message, once started: the test env's RNG state
         else:
-            self.test_env = envs.make_env(args.env, args.seed + 10_000)
-            if test_env_rng is not None:
-                envs.set_rng_state(self.test_env, test_env_rng)
+            self.test_env = make_test_env(args, test_env_rng)
             self.test_env_rng = envs.get_rng_state(self.test_env)
 
     def _talk(self, send=None):
@@ -719,7 +723,7 @@ def train(args):
             ep_ret, ep_len = 0.0, 0
         agent.logs.update(state["logs"])
         print(f"resumed {run_dir} at step {t}", flush=True)
-    # The test env (seed + 10000) lives in the evaluator, which continues its RNG on resume.
+    # The test env lives in the evaluator, which continues its RNG on resume.
     evaluator = Evaluator(args, (obs_dim, act_dim, low, high), state["rng"]["test_env"] if state is not None else None)
     config = {"algo": ALGO, "args": vars(args), "versions": versions()}
     with open(os.path.join(run_dir, "config.json"), "w") as f:

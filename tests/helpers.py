@@ -4,6 +4,8 @@ import os
 import subprocess
 import sys
 
+import torch
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # Two tiny epochs: random actions for 100 steps, then updates in blocks of 50; evaluation in this
@@ -42,3 +44,13 @@ def tensorboard_scalars(path):
     acc = EventAccumulator(path, size_guidance={"scalars": 0})
     acc.Reload()
     return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+
+
+def random_batch(seed, obs_dim, act_dim, batch, low=-1.0, high=1.0):
+    """A seeded minibatch (o, a, r, o2, d) as ReplayBuffer.sample returns it: actions uniform in
+    [low, high] (per-dimension arrays allowed), 20% of transitions terminal."""
+    g = torch.Generator().manual_seed(seed)
+    lo, hi = torch.as_tensor(low, dtype=torch.float32), torch.as_tensor(high, dtype=torch.float32)
+    o, a = torch.randn(batch, obs_dim, generator=g), lo + torch.rand(batch, act_dim, generator=g) * (hi - lo)
+    o2, r, d = torch.randn(batch, obs_dim, generator=g), torch.randn(batch, generator=g), torch.rand(batch, generator=g)
+    return o, a, r, o2, (d < 0.2).float()

@@ -10,7 +10,7 @@ import ddpg
 import sac
 import sarc
 import td3
-from helpers import TINY, read_progress, run_dir, run_script
+from helpers import TINY, random_batch, read_progress, run_dir, run_script
 
 MODULES = {"sac.py": sac, "sarc.py": sarc, "td3.py": td3, "ddpg.py": ddpg}
 
@@ -43,12 +43,6 @@ def test_a_dead_evaluation_process_is_a_clear_error():
         evaluator.close()
 
 
-def random_batch(seed, obs=5, act=2, b=16):
-    g = torch.Generator().manual_seed(seed)
-    return (torch.randn(b, obs, generator=g), torch.rand(b, act, generator=g) * 2 - 1, torch.randn(b, generator=g),
-            torch.randn(b, obs, generator=g), (torch.rand(b, generator=g) < 0.2).float())
-
-
 @pytest.mark.parametrize("module", [sarc, td3])
 def test_compiled_update_equals_eager_update(module):
     """--compile on CPU (inductor): the same parameters after a few gradient steps, to float
@@ -63,7 +57,7 @@ def test_compiled_update_equals_eager_update(module):
     for step in range(4):
         for agent in agents:
             torch.manual_seed(step)
-            agent.update(random_batch(step), step)
+            agent.update(random_batch(step, 5, 2, 16), step)
     for a, b in [(eager.actor, compiled.actor), (eager.qf, compiled.qf), (eager.qf_targ, compiled.qf_targ)]:
         for p, q in zip(a.parameters(), b.parameters()):
             torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-4)

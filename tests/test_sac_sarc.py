@@ -10,6 +10,7 @@ import torch.nn as nn
 
 import sac
 import sarc
+import helpers
 from helpers import TINY, read_progress, run_dir, run_script, tensorboard_scalars
 
 OBS, ACT, B = 5, 2, 8
@@ -22,10 +23,7 @@ def make_agent(module, *flags, seed=0):
 
 
 def random_batch(seed):
-    g = torch.Generator().manual_seed(seed)
-    o, a, o2 = torch.randn(B, OBS, generator=g), torch.rand(B, ACT, generator=g) * 2 - 1, torch.randn(B, OBS, generator=g)
-    r, d = torch.randn(B, generator=g), (torch.rand(B, generator=g) < 0.2).float()
-    return o, a, r, o2, d
+    return helpers.random_batch(seed, OBS, ACT, B)
 
 
 # --- the retrospective term ------------------------------------------------------------------

@@ -14,6 +14,7 @@ import torch.nn as nn
 
 import ddpg
 import td3
+import helpers
 from helpers import TINY, read_progress, run_dir, run_script, tensorboard_scalars
 
 OBS, ACT, B = 5, 2, 32
@@ -27,12 +28,7 @@ def make_agent(module, *flags, low=LOW, high=HIGH, seed=0):
 
 
 def random_batch(seed, low=LOW, high=HIGH):
-    g = torch.Generator().manual_seed(seed)
-    lo, hi = torch.as_tensor(low, dtype=torch.float32), torch.as_tensor(high, dtype=torch.float32)
-    o, o2 = torch.randn(B, OBS, generator=g), torch.randn(B, OBS, generator=g)
-    a = lo + torch.rand(B, ACT, generator=g) * (hi - lo)
-    r, d = torch.randn(B, generator=g), (torch.rand(B, generator=g) < 0.2).float()
-    return o, a, r, o2, d
+    return helpers.random_batch(seed, OBS, ACT, B, low, high)
 
 
 def params(module):
