@@ -29,11 +29,13 @@ import torch.nn.functional as F
 import envs
 
 ALGO = os.path.splitext(os.path.basename(__file__))[0]
+TORCH_THREADS = torch.get_num_threads()  # PyTorch's default, before train() changes it
 EXIT_BAD_INPUT, EXIT_NON_FINITE, EXIT_CHECKPOINT_FAILED, EXIT_INTERRUPTED, EXIT_EVAL_FAILED = 2, 3, 4, 75, 1
 # Flags that may change when a run is resumed; every other flag must match the checkpoint.
-# (--compile, --cudagraphs and --eval-process change how the same arithmetic runs, not what it computes.)
+# (--compile, --cudagraphs, --eval-process and --threads change how the same arithmetic runs, not what it
+# computes.)
 RESUMABLE_FLAGS = {"total_steps", "resume", "checkpoint_every", "device", "logdir", "compile", "cudagraphs",
-                   "eval_process"}
+                   "eval_process", "threads"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -91,6 +93,8 @@ def parse_args(argv=None):
     a("--checkpoint-every", type=pos_int, default=100_000, help="env steps between checkpoints (and one at the end)")
     a("--resume", action="store_true", help="continue the run in its directory from its latest checkpoint")
     a("--compile", action="store_true", help="torch.compile the losses (off: eager; equal results up to float rounding)")
+    a("--threads", type=nonneg_int, default=0, help="PyTorch CPU threads of the training process (0: PyTorch's "
+      "default, i.e. OMP_NUM_THREADS if set, else one per core less the core the evaluation child process needs)")
     a("--cudagraphs", action="store_true", help="with --device cuda: compile the losses into CUDA graphs "
       "(torch.compile mode reduce-overhead), removing the per-kernel launch cost")
     return p.parse_args(argv)
@@ -489,7 +493,8 @@ class Evaluator:
     """evaluate() once per epoch, by default in a child process on a snapshot of the actor and
     critics, so that the next epoch trains meanwhile: on one core the paper's 10 test episodes
     per 4000 steps otherwise add ~13% to a run. The child's test env continues exactly where an
-    in-process one would, so the numbers are the same either way (tests/test_eval_compile.py).
+    in-process one would, so the numbers are the same either way at the same thread count
+    (tests/test_eval_compile.py).
 
     submit(agent, row) returns the (row, evaluation) pairs finished so far: in a child process,
     the previous epoch's; in this process, this epoch's. flush() waits for the one in flight;
@@ -600,6 +605,19 @@ class Progress:
 # ---------------------------------------------------------------------------------------------
 # Training loop
 # ---------------------------------------------------------------------------------------------
+def train_threads(args):
+    """--threads, else PyTorch's default count, less one core for the evaluation child process
+    when it runs and neither OMP_NUM_THREADS nor MKL_NUM_THREADS sets the count. A trainer thread
+    sharing a core with the busy child stalls every parallel region: on 2 cores, gradient steps of
+    a 2-thread trainer ran 8x slower while the child evaluated, of a 1-thread trainer 1.07x."""
+    if args.threads:
+        return args.threads
+    if "OMP_NUM_THREADS" in os.environ or "MKL_NUM_THREADS" in os.environ:
+        return torch.get_num_threads()
+    child = args.eval_process and args.eval_episodes > 0
+    return max(1, TORCH_THREADS - 1) if child else TORCH_THREADS
+
+
 def train(args):
     run_dir = run_dir_of(args)
     has_run = any(os.path.exists(os.path.join(run_dir, f))
@@ -624,6 +642,7 @@ def train(args):
     # whose gradient stays 0 (dead ReLU units) decay through that range. Flushing them to zero makes
     # a gradient step ~1.4x faster in a real run and leaves the results unchanged.
     torch.set_flush_denormal(True)
+    torch.set_num_threads(train_threads(args))
     random.seed(args.seed)
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
@@ -666,7 +685,7 @@ def train(args):
         print(f"resumed {run_dir} at step {t}", flush=True)
     # The test env lives in the evaluator, which continues its RNG on resume.
     evaluator = Evaluator(args, (obs_dim, act_dim, low, high), state["rng"]["test_env"] if state is not None else None)
-    config = {"algo": ALGO, "args": vars(args), "versions": versions()}
+    config = {"algo": ALGO, "args": vars(args), "versions": versions(), "torch_threads": torch.get_num_threads()}
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(config, f, indent=2)
     writer = SummaryWriter(run_dir, purge_step=t if state is not None else None)

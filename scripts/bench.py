@@ -31,13 +31,20 @@ cancel: progress.csv's time column (training-loop wall time at the end of an epo
 evaluation) advances by the previous epoch's evaluation (in process) or the wait for it (child)
 plus this epoch's training time, steps / SPS. Overhead = the sum of the former over the latter.
 
+Evaluation child and trainer threads: with the test episodes in a child process, a trainer
+thread that shares a core with the busy child stalls each parallel region it is part of. Measured
+in this process, interleaved: sac.py's gradient-step time while a one-thread child runs test
+episodes over the time while it idles, for a trainer of (cores - 1) threads (the scripts' default
+while the child is used) and of one thread per core.
+
 --baseline DIR also measures DIR's sac.py ... ddpg.py (another checkout, e.g. a git worktree of an
 older commit), interleaved with these, and prints this checkout's speed over the baseline's.
 
 Threads: --threads 1 (default) runs every process with OMP_NUM_THREADS=MKL_NUM_THREADS=1, the
 same for ours and SB3; on a machine shared with other jobs (or in a sweep of parallel runs) a
 2-thread PyTorch process loses many times its speed to OpenMP threads waiting on a busy core.
---threads 0 leaves each library at its default. The `other load` column is the CPU (in cores)
+--threads 0 leaves each library at its default (ours: PyTorch's, one thread fewer while
+the evaluation child runs). The `other load` column is the CPU (in cores)
 used by other processes on the machine while a measurement ran; above ~0.2 the numbers are
 perturbed.
 """
@@ -219,6 +226,79 @@ def sb3_child(algo, env_id, seed, warm, measure):
     print(json.dumps({"sps": measure / (clock.t1 - clock.t0)}))
 
 
+def _test_episodes_child(conn, env_id, dims):
+    """Acting and env steps, as the scripts' evaluation child does, for the seconds asked."""
+    sys.path.insert(0, ROOT)
+    import torch
+    import envs
+    import sac
+    torch.set_num_threads(1)
+    env = envs.make_env(env_id, 1)
+    agent = sac.Agent(*dims, sac.parse_args([]), torch.device("cpu"))
+    o, _ = env.reset()
+    conn.send("ready")
+    while (seconds := conn.recv()) is not None:
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            o, _, terminated, truncated, _ = env.step(agent.act(o, deterministic=True))
+            if terminated or truncated:
+                o, _ = env.reset()
+        conn.send("done")
+
+
+def contention(env_id, rounds=6, window=1.5):
+    """{trainer threads: (ms per gradient step with the child idle, busy/idle time ratio)} for
+    (cores - 1) and one thread per core; medians over interleaved rounds of `window` seconds each."""
+    import multiprocessing
+    import numpy as np
+    import torch
+    sys.path.insert(0, ROOT)
+    import envs
+    import sac
+    env = envs.make_env(env_id, 0)
+    dims = (env.observation_space.shape[0], env.action_space.shape[0], env.action_space.low, env.action_space.high)
+    rb = sac.ReplayBuffer(dims[0], dims[1], 2000, torch.device("cpu"))
+    o, _ = env.reset(seed=0)
+    for _ in range(2000):
+        a = env.action_space.sample()
+        o2, r, terminated, truncated, _ = env.step(a)
+        rb.store(o, a, r, o2, float(terminated))
+        o = env.reset()[0] if terminated or truncated else o2
+    torch.manual_seed(0)
+    agent = sac.Agent(*dims, sac.parse_args([]), torch.device("cpu"))
+
+    def ms_per_step(seconds):
+        t0, n = time.perf_counter(), 0
+        while time.perf_counter() - t0 < seconds:
+            agent.update(rb.sample(100), n)
+            n += 1
+        return (time.perf_counter() - t0) / n * 1e3
+
+    cores = os.cpu_count() or 1
+    counts = sorted({max(1, cores - 1), cores})
+    saved, flush = torch.get_num_threads(), torch.set_flush_denormal(True)
+    conn, child_conn = multiprocessing.get_context("spawn").Pipe()
+    proc = multiprocessing.get_context("spawn").Process(target=_test_episodes_child, args=(child_conn, env_id, dims))
+    proc.start()
+    idle, ratio = {n: [] for n in counts}, {n: [] for n in counts}
+    try:
+        conn.recv()
+        ms_per_step(0.5)  # warm-up
+        for r in range(rounds):
+            for n in counts if r % 2 == 0 else counts[::-1]:
+                torch.set_num_threads(n)
+                idle[n].append(ms_per_step(window - 0.2))
+                conn.send(window)
+                ratio[n].append(ms_per_step(window - 0.2) / idle[n][-1])
+                conn.recv()
+    finally:
+        conn.send(None)
+        proc.join()
+        torch.set_num_threads(saved)
+        torch.set_flush_denormal(flush)
+    return {n: (median(idle[n]), median(ratio[n])) for n in counts}
+
+
 # ---------------------------------------------------------------------------------------------
 # The benchmark
 # ---------------------------------------------------------------------------------------------
@@ -319,6 +399,7 @@ def main(argv=None):
                     evals["load"].append(l)
                     print(f"  eval overhead {r + 1}/{cfg.eval_repeats}  sac.py, {what}: +{100 * evals[key][-1]:.1f}%, "
                           f"training {evals[f'{key}_sps'][-1]:.1f} steps/s (other load {l:.2f} cores)", flush=True)
+            evals["contention"] = contention(cfg.env)
 
     print()
     print(f"{'':14s} {'steps/s':>9s} {'ms/step':>8s} {'other load':>10s}  gradient steps")
@@ -346,6 +427,12 @@ def main(argv=None):
         for key, child, what in EVAL_VARIANTS:
             print(f"  {what:46s} +{100 * median(evals[key]):.1f}%   (training meanwhile: "
                   f"{median(evals[f'{key}_sps']):.1f} steps/s)")
+        print("\nevaluation child and trainer threads (sac.py gradient-step time while a 1-thread child runs test "
+              "episodes, over the time while it idles; interleaved in one process):")
+        cores = os.cpu_count() or 1
+        for n, (ms, ratio) in evals["contention"].items():
+            what = f"trainer {n} thread{'s' * (n > 1)}" + (" (one per core)" if n == cores else " (default with the child)")
+            print(f"  {what:46s} x{ratio:.2f}   (child idle: {ms:.2f} ms per gradient step)")
     busy = [x for a in algos for x in load[a]]
     if busy and max(busy) > 0.2:
         print(f"\nnote: other processes used up to {max(busy):.2f} cores during the measurements; "

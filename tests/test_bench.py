@@ -1,5 +1,6 @@
 """scripts/bench.py: its progress.csv parsing, ratios and table, without running any training
-(the measurements are stubbed); `python scripts/bench.py --quick` is the real thing."""
+(the measurements are stubbed), and one brief real contention measurement; `python
+scripts/bench.py --quick` is the real thing."""
 import os
 import re
 import sys
@@ -64,6 +65,8 @@ def test_table_from_stubbed_measurements(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "stable_baselines3", types.ModuleType("stable_baselines3"))  # not needed
     monkeypatch.setattr(bench, "run_ours", fake_ours)
     monkeypatch.setattr(bench, "run_sb3", fake_sb3)
+    monkeypatch.setattr(bench, "contention", lambda env_id: {1: (5.0, 1.07), 2: (4.25, 8.6)})
+    monkeypatch.setattr(bench.os, "cpu_count", lambda: 2)
     assert bench.main(["--repeats", "2"]) == 0
     out = capsys.readouterr().out
     assert "sac.py / SB3 SAC   3.000" in out
@@ -71,6 +74,20 @@ def test_table_from_stubbed_measurements(monkeypatch, capsys):
     assert "sarc.py / sac.py   0.967" in out
     assert re.search(r"test episodes in a child process \(default\) +\+2.0% +\(training meanwhile: 200.0 steps/s\)", out)
     assert re.search(r"test episodes in process \(--no-eval-process\) +\+12.0%", out)
+    assert re.search(r"trainer 1 thread \(default with the child\) +x1.07 +\(child idle: 5.00 ms", out)
+    assert re.search(r"trainer 2 threads \(one per core\) +x8.60 +\(child idle: 4.25 ms", out)
+
+
+def test_contention_measures_each_trainer_thread_count():
+    """The real measurement, briefly: a child process runs test episodes on request while the
+    trainer times gradient steps, for (cores - 1) and one thread per core."""
+    import torch
+    threads = torch.get_num_threads()
+    result = bench.contention("Pendulum-v1", rounds=1, window=0.4)
+    cores = os.cpu_count() or 1
+    assert set(result) == {max(1, cores - 1), cores}
+    assert all(ms > 0 and ratio > 0 for ms, ratio in result.values())
+    assert torch.get_num_threads() == threads  # put back
 
 
 def test_baseline_checkout_is_interleaved_and_compared(monkeypatch, capsys, tmp_path):

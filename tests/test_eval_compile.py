@@ -1,6 +1,9 @@
 """The speed paths change how the arithmetic runs, not its results: evaluation in a child process
-(--eval-process, the default) and torch.compile (--compile)."""
+(--eval-process, the default), the training process's thread count (--threads) and torch.compile
+(--compile)."""
 import copy
+import json
+import os
 
 import numpy as np
 import pytest
@@ -41,6 +44,34 @@ def test_a_dead_evaluation_process_is_a_clear_error():
         assert e.value.code == sac.EXIT_EVAL_FAILED == 1
     finally:
         evaluator.close()
+
+
+@pytest.mark.parametrize("module", list(MODULES.values()))
+def test_training_threads_leave_a_core_to_the_evaluation_child(monkeypatch, module):
+    """--threads 0: PyTorch's default count, one less while test episodes run in a child process,
+    unless OMP_NUM_THREADS / MKL_NUM_THREADS set the count; --threads N is N."""
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
+    monkeypatch.setattr(module, "TORCH_THREADS", 4)
+    threads = lambda *flags: module.train_threads(module.parse_args(list(flags)))  # noqa: E731
+    assert threads() == 3
+    assert threads("--no-eval-process") == threads("--eval-episodes", "0") == 4
+    assert threads("--threads", "2") == threads("--threads", "2", "--no-eval-process") == 2
+    monkeypatch.setattr(module, "TORCH_THREADS", 1)
+    assert threads() == 1  # never 0
+    monkeypatch.setattr(module, "TORCH_THREADS", 4)
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        with monkeypatch.context() as m:
+            m.setenv(var, "3")
+            assert threads() == torch.get_num_threads()  # what PyTorch made of the variable
+
+
+def test_threads_flag_reaches_torch(tmp_path):
+    run_script("sac.py", tmp_path, *TINY, "--env", "Pendulum-v1", "--total-steps", "200", "--eval-episodes", "0",
+               "--threads", "2")
+    with open(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sac"), "config.json")) as f:
+        config = json.load(f)
+    assert config["torch_threads"] == 2 and config["args"]["threads"] == 2
 
 
 @pytest.mark.parametrize("module", [sarc, td3])

@@ -126,6 +126,7 @@ BAD_INPUT = [
     (["--update-every", "5", "--policy-delay", "2"], "--update-every must be a multiple of --policy-delay"),
     (["--resume"], "no usable checkpoint"),
     (["--cudagraphs", "--device", "cpu"], "--cudagraphs needs a CUDA device"),
+    (["--threads", "-2"], "--threads: must be >= 0"),
 ]
 
 

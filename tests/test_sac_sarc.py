@@ -238,6 +238,7 @@ def test_smoke_outputs(tmp_path, script, env_id):
     assert [s for s, _ in tags["eval/test_return"]] == [200, 400]
     config = __import__("json").load(open(os.path.join(path, "config.json")))
     assert config["algo"] == name and config["args"]["env"] == env_id and "torch" in config["versions"]
+    assert config["torch_threads"] == 1  # OMP_NUM_THREADS=1 (conftest) sets the count
     model = torch.load(os.path.join(path, "final_model.pt"), weights_only=False)
     assert {"actor", "qf", "config"} <= set(model)
 

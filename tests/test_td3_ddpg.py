@@ -341,6 +341,7 @@ def test_smoke_outputs(tiny_run, script, env_id):
     with open(os.path.join(path, "config.json")) as f:
         config = json.load(f)
     assert config["algo"] == name and config["args"]["env"] == env_id and "torch" in config["versions"]
+    assert config["torch_threads"] == 1  # OMP_NUM_THREADS=1 (conftest) sets the count
     model = torch.load(os.path.join(path, "final_model.pt"), weights_only=False)
     assert {"actor", "qf", "config"} <= set(model)
     ckpt = torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)
