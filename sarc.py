@@ -221,7 +221,7 @@ def retrospective_loss(q, q_prev, y, kappa, kink_grad):
     derivative kink_grad where q == q_prev. Returns the loss and |q - q_prev|."""
     gap = q - q_prev
     gap_abs = torch.where(gap == 0, kink_grad * gap, gap.abs())  # value |gap|, slope kink_grad at 0
-    per_critic = (kappa + 1) * (q - y).abs().mean(1) - kappa * gap_abs.mean(1) + kappa * (y - q_prev).abs().mean(1)
+    per_critic = ((kappa + 1) * (q - y).abs() - kappa * gap_abs).mean(1) + kappa * (y - q_prev).abs().mean(1)
     return per_critic.sum(), gap_abs
 
 
@@ -256,9 +256,12 @@ class Agent:
         self.qf_targ = Critics(obs_dim, act_dim, args.hidden_sizes).to(device)
         self.qf_targ.load_state_dict(self.qf.state_dict())  # phi_targ <- phi
         self.qf_targ.requires_grad_(False)
-        self.qf_prev = Critics(obs_dim, act_dim, args.hidden_sizes).to(device)
-        self.qf_prev.load_state_dict(self.qf.state_dict())  # phi_prev <- phi (the initial critic)
-        self.qf_prev.requires_grad_(False)
+        if args.prev_update_every == 1:  # phi_prev <- phi after every step: at every loss phi_prev is phi
+            self.qf_prev = self.qf
+        else:
+            self.qf_prev = Critics(obs_dim, act_dim, args.hidden_sizes).to(device)
+            self.qf_prev.load_state_dict(self.qf.state_dict())  # phi_prev <- phi (the initial critic)
+            self.qf_prev.requires_grad_(False)
         self.pi_params, self.q_params = list(self.actor.parameters()), list(self.qf.parameters())
         self.pi_opt = torch.optim.Adam(self.pi_params, lr=args.lr, fused=True)
         self.q_opt = torch.optim.Adam(self.q_params, lr=args.lr, fused=True)
@@ -336,7 +339,7 @@ class Agent:
         with torch.no_grad():
             torch._foreach_lerp_(list(self.qf_targ.parameters()), self.q_params, 1 - args.polyak)
         self.n_updates += 1
-        if self.n_updates % args.prev_update_every == 0:  # phi_prev <- phi
+        if self.qf_prev is not self.qf and self.n_updates % args.prev_update_every == 0:  # phi_prev <- phi
             with torch.no_grad():
                 torch._foreach_copy_(list(self.qf_prev.parameters()), self.q_params)
 

@@ -52,12 +52,19 @@ def test_kink_grad_is_derivative_at_zero_gap(kink):
     torch.testing.assert_close(q.grad, expected)
 
 
-def test_prev_update_every_1_previous_critic_equals_critic_at_every_loss():
+def test_prev_update_every_1_previous_critic_is_the_critic():
+    """Algorithm 1 sets phi_prev <- phi after every step, so at every loss phi_prev is phi: the
+    agent uses the critic itself, with no copy and no forward pass (the update equals a plain one
+    that keeps a real copy: test_optimised_update_equals_plain_spinningup_update)."""
     agent = make_agent(sarc)
+    start = [p.detach().clone() for p in agent.qf.parameters()]
     for step in range(6):
-        o, a, *_ = batch = random_batch(step)
-        assert torch.equal(agent.qf_prev(o, a), agent.qf(o, a))
-        agent.update(batch, step)
+        agent.update(random_batch(step), step)
+    assert all(p.requires_grad for p in agent.qf.parameters())  # freezing phi_prev must not freeze phi
+    assert not any(torch.equal(p, s) for p, s in zip(agent.qf.parameters(), start))  # phi learns
+    state = agent.state_dict()
+    assert state["qf_prev"].keys() == state["qf"].keys()
+    assert all(torch.equal(state["qf_prev"][k], v) for k, v in state["qf"].items())  # checkpointed phi_prev
     assert agent.logs["losses/retro_gap"][-1].item() == 0.0
 
 
