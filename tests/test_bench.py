@@ -1,6 +1,6 @@
 """scripts/bench.py: its progress.csv parsing, ratios and table, without running any training
 (the measurements are stubbed), and one brief real contention measurement; `python
-scripts/bench.py --quick` is the real thing."""
+scripts/bench.py --quick` is the real thing. scripts/ab_update.py, briefly."""
 import os
 import re
 import sys
@@ -106,3 +106,21 @@ def test_baseline_checkout_is_interleaved_and_compared(monkeypatch, capsys, tmp_
     out = capsys.readouterr().out
     assert re.search(r"sarc.py \(base\) +100.0", out) and "sac.py / base      1.500" in out
     assert "td3.py / base" not in out
+
+
+def test_ab_update_times_two_algorithm_files(capsys):
+    import ab_update
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    r = ab_update.main([os.path.join(root, "sac.py"), os.path.join(root, "sarc.py"), "--env", "Pendulum-v1",
+                        "--blocks", "3", "--block", "4", "--batch-size", "16"])
+    assert r["a_ms"] > 0 and r["b_ms"] > 0 and r["q1"] <= r["ratio"] <= r["q3"]
+    assert re.search(r"B/A \d\.\d{3} \(quartiles .*3 pairs of 4 steps, Pendulum-v1, batch 16", capsys.readouterr().out)
+
+
+def test_ab_update_refuses_a_file_without_agent(tmp_path):
+    import ab_update
+    (tmp_path / "notes.py").write_text("x = 1\n")
+    with pytest.raises(SystemExit, match="defines no Agent"):
+        ab_update.main([str(tmp_path / "notes.py"), str(tmp_path / "notes.py"), "--env", "Pendulum-v1"])
+    with pytest.raises(SystemExit, match="no such file"):
+        ab_update.main([str(tmp_path / "missing.py"), str(tmp_path / "notes.py"), "--env", "Pendulum-v1"])

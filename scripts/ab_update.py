@@ -1,0 +1,105 @@
+"""Gradient-step time of two algorithm files' Agent.update, interleaved in one process.
+
+    python scripts/ab_update.py sac.py sarc.py                 # SARC's gradient step over SAC's
+    python scripts/ab_update.py /tmp/before/sarc.py sarc.py    # after a change over before it
+
+scripts/bench.py times whole runs, one process each, and this machine's speed drifts by +-20% within
+minutes; a change of a few percent in the gradient step drowns in that. Here both agents live in
+one process and take turns: blocks of --block gradient steps alternate (A B, then B A, ...), each
+block's time is paired with the other's next to it, and the median over --blocks pairs of B's time
+over A's is printed with its quartiles (the same file against itself gives about 1.00 with
+quartiles about +-0.04 at 40 blocks). Both agents start from the same seed and step on the same
+minibatches, drawn from a replay buffer of random-action steps on --env. One thread by default,
+subnormals flushed as in train().
+"""
+import argparse
+import importlib.util
+import os
+import statistics
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def load(path, name):
+    """The algorithm file at path as a module named name (two files may share a basename)."""
+    if not os.path.isfile(path):
+        sys.exit(f"ab_update.py: {path}: no such file")
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    if not hasattr(module, "Agent"):
+        sys.exit(f"ab_update.py: {path} defines no Agent (not one of sac.py, sarc.py, td3.py, ddpg.py)")
+    return module
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("a", help="algorithm file A (the reference)")
+    p.add_argument("b", help="algorithm file B")
+    p.add_argument("--env", default="walker-walk", help="task whose dimensions and random transitions are used")
+    p.add_argument("--blocks", type=int, default=40, help="pairs of blocks timed")
+    p.add_argument("--block", type=int, default=50, help="gradient steps per block")
+    p.add_argument("--batch-size", type=int, default=100, help="minibatch size")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    cfg = p.parse_args(argv)
+    if cfg.blocks < 1 or cfg.block < 1 or cfg.threads < 1:
+        p.error("--blocks, --block and --threads must be >= 1")
+    return cfg
+
+
+def main(argv=None):
+    cfg = parse_args(argv)
+    sys.path.insert(0, ROOT)
+    import torch
+    import envs
+    torch.set_num_threads(cfg.threads)
+    torch.set_flush_denormal(True)
+    modules = [load(os.path.abspath(cfg.a), "algo_a"), load(os.path.abspath(cfg.b), "algo_b")]
+    try:
+        env = envs.make_env(cfg.env, 0)
+    except envs.UnknownEnvError as e:
+        sys.exit(f"ab_update.py: {e}")
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    low, high = env.action_space.low, env.action_space.high
+    rb = modules[0].ReplayBuffer(obs_dim, act_dim, 2000, torch.device("cpu"))
+    o, _ = env.reset(seed=0)
+    for _ in range(2000):
+        a = env.action_space.sample()
+        o2, r, terminated, truncated, _ = env.step(a)
+        rb.store(o, a, r, o2, float(terminated))
+        o = env.reset()[0] if terminated or truncated else o2
+    torch.manual_seed(0)
+    batches = [rb.sample(cfg.batch_size) for _ in range(cfg.block)]
+    agents = []
+    for m in modules:
+        torch.manual_seed(0)
+        agents.append(m.Agent(obs_dim, act_dim, low, high, m.parse_args(["--batch-size", str(cfg.batch_size)]),
+                              torch.device("cpu")))
+
+    def block(agent):
+        t0 = time.perf_counter()
+        for j, batch in enumerate(batches):
+            agent.update(batch, j)
+        return (time.perf_counter() - t0) / len(batches) * 1e3
+
+    for agent in agents:  # warm-up: optimizer state, allocator
+        block(agent)
+    times = ([], [])
+    for k in range(cfg.blocks):
+        for i in ((0, 1) if k % 2 == 0 else (1, 0)):
+            times[i].append(block(agents[i]))
+    ratios = [b / a for a, b in zip(*times)]
+    q1, _, q3 = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else (ratios[0],) * 3
+    result = {"a_ms": statistics.median(times[0]), "b_ms": statistics.median(times[1]),
+              "ratio": statistics.median(ratios), "q1": q1, "q3": q3}
+    print(f"A {cfg.a}: {result['a_ms']:.3f} ms per gradient step   B {cfg.b}: {result['b_ms']:.3f} ms   "
+          f"B/A {result['ratio']:.3f} (quartiles {q1:.3f}-{q3:.3f}; {cfg.blocks} pairs of {cfg.block} steps, "
+          f"{cfg.env}, batch {cfg.batch_size}, {cfg.threads} thread(s))")
+    return result
+
+
+if __name__ == "__main__":
+    main()
