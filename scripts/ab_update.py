@@ -34,6 +34,20 @@ def load(path, name):
     return module
 
 
+def random_buffer(module, env, size=2000):
+    """module's ReplayBuffer filled with `size` random-action steps of env; and the agent's dims."""
+    import torch
+    dims = (env.observation_space.shape[0], env.action_space.shape[0], env.action_space.low, env.action_space.high)
+    rb = module.ReplayBuffer(dims[0], dims[1], size, torch.device("cpu"))
+    o, _ = env.reset(seed=0)
+    for _ in range(size):
+        a = env.action_space.sample()
+        o2, r, terminated, truncated, _ = env.step(a)
+        rb.store(o, a, r, o2, float(terminated))
+        o = env.reset()[0] if terminated or truncated else o2
+    return rb, dims
+
+
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -62,22 +76,13 @@ def main(argv=None):
         env = envs.make_env(cfg.env, 0)
     except envs.UnknownEnvError as e:
         sys.exit(f"ab_update.py: {e}")
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    low, high = env.action_space.low, env.action_space.high
-    rb = modules[0].ReplayBuffer(obs_dim, act_dim, 2000, torch.device("cpu"))
-    o, _ = env.reset(seed=0)
-    for _ in range(2000):
-        a = env.action_space.sample()
-        o2, r, terminated, truncated, _ = env.step(a)
-        rb.store(o, a, r, o2, float(terminated))
-        o = env.reset()[0] if terminated or truncated else o2
+    rb, dims = random_buffer(modules[0], env)
     torch.manual_seed(0)
     batches = [rb.sample(cfg.batch_size) for _ in range(cfg.block)]
     agents = []
     for m in modules:
         torch.manual_seed(0)
-        agents.append(m.Agent(obs_dim, act_dim, low, high, m.parse_args(["--batch-size", str(cfg.batch_size)]),
-                              torch.device("cpu")))
+        agents.append(m.Agent(*dims, m.parse_args(["--batch-size", str(cfg.batch_size)]), torch.device("cpu")))
 
     def block(agent):
         t0 = time.perf_counter()

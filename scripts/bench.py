@@ -250,20 +250,12 @@ def contention(env_id, rounds=6, window=1.5):
     """{trainer threads: (ms per gradient step with the child idle, busy/idle time ratio)} for
     (cores - 1) and one thread per core; medians over interleaved rounds of `window` seconds each."""
     import multiprocessing
-    import numpy as np
     import torch
     sys.path.insert(0, ROOT)
     import envs
     import sac
-    env = envs.make_env(env_id, 0)
-    dims = (env.observation_space.shape[0], env.action_space.shape[0], env.action_space.low, env.action_space.high)
-    rb = sac.ReplayBuffer(dims[0], dims[1], 2000, torch.device("cpu"))
-    o, _ = env.reset(seed=0)
-    for _ in range(2000):
-        a = env.action_space.sample()
-        o2, r, terminated, truncated, _ = env.step(a)
-        rb.store(o, a, r, o2, float(terminated))
-        o = env.reset()[0] if terminated or truncated else o2
+    from ab_update import random_buffer
+    rb, dims = random_buffer(sac, envs.make_env(env_id, 0))
     torch.manual_seed(0)
     agent = sac.Agent(*dims, sac.parse_args([]), torch.device("cpu"))
 
