@@ -64,46 +64,56 @@ def parse_args(argv=None):
     return cfg
 
 
-def main(argv=None):
-    cfg = parse_args(argv)
+def compare(path_a, path_b, env_id="walker-walk", blocks=40, block=50, batch_size=100, threads=1):
+    """{a_ms, b_ms: median ms per gradient step; ratio, q1, q3: median and quartiles of B/A}.
+    Sets torch's thread count and subnormal flushing for the measurement and puts them back."""
     sys.path.insert(0, ROOT)
     import torch
     import envs
-    torch.set_num_threads(cfg.threads)
-    torch.set_flush_denormal(True)
-    modules = [load(os.path.abspath(cfg.a), "algo_a"), load(os.path.abspath(cfg.b), "algo_b")]
+    modules = [load(os.path.abspath(path_a), "algo_a"), load(os.path.abspath(path_b), "algo_b")]
     try:
-        env = envs.make_env(cfg.env, 0)
+        env = envs.make_env(env_id, 0)
     except envs.UnknownEnvError as e:
         sys.exit(f"ab_update.py: {e}")
-    rb, dims = random_buffer(modules[0], env)
-    torch.manual_seed(0)
-    batches = [rb.sample(cfg.batch_size) for _ in range(cfg.block)]
-    agents = []
-    for m in modules:
+    saved, flush = torch.get_num_threads(), torch.set_flush_denormal(True)
+    torch.set_num_threads(threads)
+    try:
+        rb, dims = random_buffer(modules[0], env)
         torch.manual_seed(0)
-        agents.append(m.Agent(*dims, m.parse_args(["--batch-size", str(cfg.batch_size)]), torch.device("cpu")))
+        batches = [rb.sample(batch_size) for _ in range(block)]
+        agents = []
+        for m in modules:
+            torch.manual_seed(0)
+            agents.append(m.Agent(*dims, m.parse_args(["--batch-size", str(batch_size)]), torch.device("cpu")))
 
-    def block(agent):
-        t0 = time.perf_counter()
-        for j, batch in enumerate(batches):
-            agent.update(batch, j)
-        return (time.perf_counter() - t0) / len(batches) * 1e3
+        def one_block(agent):
+            t0 = time.perf_counter()
+            for j, batch in enumerate(batches):
+                agent.update(batch, j)
+            return (time.perf_counter() - t0) / len(batches) * 1e3
 
-    for agent in agents:  # warm-up: optimizer state, allocator
-        block(agent)
-    times = ([], [])
-    for k in range(cfg.blocks):
-        for i in ((0, 1) if k % 2 == 0 else (1, 0)):
-            times[i].append(block(agents[i]))
+        for agent in agents:  # warm-up: optimizer state, allocator
+            one_block(agent)
+        times = ([], [])
+        for k in range(blocks):
+            for i in ((0, 1) if k % 2 == 0 else (1, 0)):
+                times[i].append(one_block(agents[i]))
+    finally:
+        torch.set_num_threads(saved)
+        torch.set_flush_denormal(flush)
     ratios = [b / a for a, b in zip(*times)]
     q1, _, q3 = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else (ratios[0],) * 3
-    result = {"a_ms": statistics.median(times[0]), "b_ms": statistics.median(times[1]),
-              "ratio": statistics.median(ratios), "q1": q1, "q3": q3}
-    print(f"A {cfg.a}: {result['a_ms']:.3f} ms per gradient step   B {cfg.b}: {result['b_ms']:.3f} ms   "
-          f"B/A {result['ratio']:.3f} (quartiles {q1:.3f}-{q3:.3f}; {cfg.blocks} pairs of {cfg.block} steps, "
+    return {"a_ms": statistics.median(times[0]), "b_ms": statistics.median(times[1]),
+            "ratio": statistics.median(ratios), "q1": q1, "q3": q3}
+
+
+def main(argv=None):
+    cfg = parse_args(argv)
+    r = compare(cfg.a, cfg.b, cfg.env, cfg.blocks, cfg.block, cfg.batch_size, cfg.threads)
+    print(f"A {cfg.a}: {r['a_ms']:.3f} ms per gradient step   B {cfg.b}: {r['b_ms']:.3f} ms   "
+          f"B/A {r['ratio']:.3f} (quartiles {r['q1']:.3f}-{r['q3']:.3f}; {cfg.blocks} pairs of {cfg.block} steps, "
           f"{cfg.env}, batch {cfg.batch_size}, {cfg.threads} thread(s))")
-    return result
+    return r
 
 
 if __name__ == "__main__":

@@ -31,6 +31,10 @@ cancel: progress.csv's time column (training-loop wall time at the end of an epo
 evaluation) advances by the previous epoch's evaluation (in process) or the wait for it (child)
 plus this epoch's training time, steps / SPS. Overhead = the sum of the former over the latter.
 
+SARC's gradient step over SAC's is also timed in this process, interleaved, with
+scripts/ab_update.py (whole runs in separate processes scatter by +-5% even in one invocation,
+more than the few percent between the two).
+
 Evaluation child and trainer threads: with the test episodes in a child process, a trainer
 thread that shares a core with the busy child stalls each parallel region it is part of. Measured
 in this process, interleaved: sac.py's gradient-step time while a one-thread child runs test
@@ -58,6 +62,8 @@ import subprocess
 import sys
 import tempfile
 import time
+
+import ab_update  # scripts/ab_update.py
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OURS = ("sac", "sarc", "td3", "ddpg")
@@ -254,8 +260,7 @@ def contention(env_id, rounds=6, window=1.5):
     sys.path.insert(0, ROOT)
     import envs
     import sac
-    from ab_update import random_buffer
-    rb, dims = random_buffer(sac, envs.make_env(env_id, 0))
+    rb, dims = ab_update.random_buffer(sac, envs.make_env(env_id, 0))
     torch.manual_seed(0)
     agent = sac.Agent(*dims, sac.parse_args([]), torch.device("cpu"))
 
@@ -378,6 +383,10 @@ def main(argv=None):
                 load[a].append(l)
                 print(f"  repeat {r + 1}/{cfg.repeats}  {label(a):14s} {sps[a][r]:7.1f} steps/s  "
                       f"(other load {l:.2f} cores, {time.time() - t_start:.0f}s)", flush=True)
+        step_ratio = None
+        if "sac" in algos and "sarc" in algos and not cfg.quick:  # SARC's gradient step over SAC's, one process
+            step_ratio = ab_update.compare(os.path.join(ROOT, "sac.py"), os.path.join(ROOT, "sarc.py"), cfg.env,
+                                           threads=cfg.threads or torch.get_num_threads())
         evals = None
         if not cfg.no_eval and os.path.exists(os.path.join(ROOT, "sac.py")):
             evals = {key: [] for key, *_ in EVAL_VARIANTS}
@@ -408,6 +417,10 @@ def main(argv=None):
             r = paired_ratio(sps[num], sps[den])
             extra = f"   (wall time sarc/sac {1 / r:.3f})" if (num, den) == ("sarc", "sac") and r else ""
             print(f"  {what:18s} {fmt(r, '.3f')}{extra}")
+    if step_ratio:
+        print(f"  sarc.py / sac.py gradient-step time, in one process, interleaved (scripts/ab_update.py): "
+              f"{step_ratio['ratio']:.3f} (quartiles {step_ratio['q1']:.3f}-{step_ratio['q3']:.3f}; "
+              f"{step_ratio['b_ms']:.2f} against {step_ratio['a_ms']:.2f} ms)")
     for a in OURS:
         base, sb3 = f"base:{a}", "sb3_sac" if a in ("sac", "sarc") else "sb3_td3"
         if a in sps and base in sps:
@@ -432,7 +445,8 @@ def main(argv=None):
     if cfg.json:
         with open(cfg.json, "w") as f:
             json.dump({"config": {k: v for k, v in vars(cfg).items() if not k.startswith("_")}, "sps": sps,
-                       "other_load": load, "eval": evals, "errors": errors}, f, indent=2)
+                       "other_load": load, "eval": evals, "step_ratio_sarc_sac": step_ratio, "errors": errors},
+                      f, indent=2)
     return 1 if errors else 0
 
 

@@ -17,6 +17,10 @@ def rows(*pairs):
             for i, (s, v) in enumerate(pairs)]
 
 
+def fake_compare(path_a, path_b, env_id, threads):  # stands in for ab_update.compare (sac.py, sarc.py)
+    return {"a_ms": 5.0, "b_ms": 5.2, "ratio": 1.04, "q1": 1.01, "q3": 1.06}
+
+
 def test_steady_sps_skips_early_epochs_and_weights_by_time():
     r = rows((1000, 9999.0), (2000, 50.0), (3000, 100.0), (4000, 200.0))
     # epochs starting at >= 2000: 1000 steps at 100/s (10 s) + 1000 at 200/s (5 s) = 2000 / 15
@@ -66,6 +70,7 @@ def test_table_from_stubbed_measurements(monkeypatch, capsys):
     monkeypatch.setattr(bench, "run_ours", fake_ours)
     monkeypatch.setattr(bench, "run_sb3", fake_sb3)
     monkeypatch.setattr(bench, "contention", lambda env_id: {1: (5.0, 1.07), 2: (4.25, 8.6)})
+    monkeypatch.setattr(bench.ab_update, "compare", fake_compare)
     monkeypatch.setattr(bench.os, "cpu_count", lambda: 2)
     assert bench.main(["--repeats", "2"]) == 0
     out = capsys.readouterr().out
@@ -74,6 +79,8 @@ def test_table_from_stubbed_measurements(monkeypatch, capsys):
     assert "sarc.py / sac.py   0.967" in out
     assert re.search(r"test episodes in a child process \(default\) +\+2.0% +\(training meanwhile: 200.0 steps/s\)", out)
     assert re.search(r"test episodes in process \(--no-eval-process\) +\+12.0%", out)
+    assert "sarc.py / sac.py gradient-step time, in one process, interleaved (scripts/ab_update.py): 1.040 " \
+        "(quartiles 1.010-1.060; 5.20 against 5.00 ms)" in out
     assert re.search(r"trainer 1 thread \(default with the child\) +x1.07 +\(child idle: 5.00 ms", out)
     assert re.search(r"trainer 2 threads \(one per core\) +x8.60 +\(child idle: 4.25 ms", out)
 
@@ -101,6 +108,7 @@ def test_baseline_checkout_is_interleaved_and_compared(monkeypatch, capsys, tmp_
         return rows((1000, 1e4), (2000, s), (3000, s), (4000, s)), 0.0
 
     monkeypatch.setattr(bench, "run_ours", fake_ours)
+    monkeypatch.setattr(bench.ab_update, "compare", fake_compare)
     assert bench.main(["--repeats", "1", "--no-eval", "--algos", "sac", "sarc", "td3", "--baseline", str(tmp_path)]) == 0
     assert calls == ["sac", "base:sac", "sarc", "base:sarc", "td3"]
     out = capsys.readouterr().out
