@@ -228,6 +228,7 @@ class Agent:
         self.act_low, self.act_high = (torch.as_tensor(x, dtype=torch.float32, device=device) for x in (act_low, act_high))
         self.pi_params, self.q_params = list(self.actor.parameters()), list(self.qf.parameters())
         self.targ_params = [*self.actor_targ.parameters(), *self.qf_targ.parameters()]
+        self.followed_params = [*self.pi_params, *self.q_params]  # what the targets follow
         self.pi_opt = torch.optim.Adam(self.pi_params, lr=args.pi_lr, fused=True)
         self.q_opt = torch.optim.Adam(self.q_params, lr=args.q_lr, fused=True)
         if args.compile or args.cudagraphs:
@@ -276,7 +277,7 @@ class Agent:
         stats["actor_loss"] = actor_loss.detach()
         self.n_actor_updates += 1
         with torch.no_grad():
-            torch._foreach_lerp_(self.targ_params, [*self.pi_params, *self.q_params], 1 - args.polyak)
+            torch._foreach_lerp_(self.targ_params, self.followed_params, 1 - args.polyak)
         self.n_target_updates += 1
         for k, v in stats.items():
             logs[f"losses/{k}"].append(v.clone() if args.cudagraphs else v)

@@ -240,6 +240,7 @@ class Agent:
         self.qf_targ.load_state_dict(self.qf.state_dict())  # phi_targ <- phi
         self.qf_targ.requires_grad_(False)
         self.pi_params, self.q_params = list(self.actor.parameters()), list(self.qf.parameters())
+        self.targ_params = list(self.qf_targ.parameters())
         self.pi_opt = torch.optim.Adam(self.pi_params, lr=args.lr, fused=True)
         self.q_opt = torch.optim.Adam(self.q_params, lr=args.lr, fused=True)
         self.log_alpha = torch.tensor(float(np.log(args.alpha)) if args.alpha > 0 else -np.inf,
@@ -307,7 +308,7 @@ class Agent:
 
         # Targets follow every critic step: phi_targ <- polyak * phi_targ + (1 - polyak) * phi.
         with torch.no_grad():
-            torch._foreach_lerp_(list(self.qf_targ.parameters()), self.q_params, 1 - args.polyak)
+            torch._foreach_lerp_(self.targ_params, self.q_params, 1 - args.polyak)
         self.n_updates += 1
 
     @torch.inference_mode()

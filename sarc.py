@@ -263,6 +263,7 @@ class Agent:
             self.qf_prev.load_state_dict(self.qf.state_dict())  # phi_prev <- phi (the initial critic)
             self.qf_prev.requires_grad_(False)
         self.pi_params, self.q_params = list(self.actor.parameters()), list(self.qf.parameters())
+        self.targ_params = list(self.qf_targ.parameters())
         self.pi_opt = torch.optim.Adam(self.pi_params, lr=args.lr, fused=True)
         self.q_opt = torch.optim.Adam(self.q_params, lr=args.lr, fused=True)
         self.log_alpha = torch.tensor(float(np.log(args.alpha)) if args.alpha > 0 else -np.inf,
@@ -290,9 +291,9 @@ class Agent:
             q_targ = self.qf_targ(o2, a2).min(0).values
             y = r + self.args.gamma * (1 - d) * (q_targ - alpha * logp_a2)
         q = self.qf(o, a)
-        # With --prev-update-every 1, phi_prev == phi at every loss evaluation, so q_prev equals q
-        # bit for bit and the previous critic's forward pass is skipped.
-        q_prev = q.detach() if self.args.prev_update_every == 1 else self.qf_prev(o, a)
+        # With --prev-update-every 1, phi_prev is phi, so q_prev equals q bit for bit and the previous
+        # critic's forward pass is skipped.
+        q_prev = q.detach() if self.qf_prev is self.qf else self.qf_prev(o, a)
         retro_loss, gap_abs = retrospective_loss(q, q_prev, y, self.args.kappa, self.args.kink_grad)
         qf_mse = ((q - y) ** 2).mean(1).sum()
         qf_loss = qf_mse + retro_loss
@@ -337,7 +338,7 @@ class Agent:
 
         # Targets follow every critic step: phi_targ <- polyak * phi_targ + (1 - polyak) * phi.
         with torch.no_grad():
-            torch._foreach_lerp_(list(self.qf_targ.parameters()), self.q_params, 1 - args.polyak)
+            torch._foreach_lerp_(self.targ_params, self.q_params, 1 - args.polyak)
         self.n_updates += 1
         if self.qf_prev is not self.qf and self.n_updates % args.prev_update_every == 0:  # phi_prev <- phi
             with torch.no_grad():

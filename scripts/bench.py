@@ -274,8 +274,9 @@ def contention(env_id, rounds=6, window=1.5):
     cores = os.cpu_count() or 1
     counts = sorted({max(1, cores - 1), cores})
     saved, flush = torch.get_num_threads(), torch.set_flush_denormal(True)
-    conn, child_conn = multiprocessing.get_context("spawn").Pipe()
-    proc = multiprocessing.get_context("spawn").Process(target=_test_episodes_child, args=(child_conn, env_id, dims))
+    ctx = multiprocessing.get_context("spawn")
+    conn, child_conn = ctx.Pipe()
+    proc = ctx.Process(target=_test_episodes_child, args=(child_conn, env_id, dims))
     proc.start()
     idle, ratio = {n: [] for n in counts}, {n: [] for n in counts}
     try:
@@ -289,7 +290,10 @@ def contention(env_id, rounds=6, window=1.5):
                 ratio[n].append(ms_per_step(window - 0.2) / idle[n][-1])
                 conn.recv()
     finally:
-        conn.send(None)
+        try:
+            conn.send(None)
+        except OSError:  # the child is gone; the error that ended the measurement is the one to see
+            pass
         proc.join()
         torch.set_num_threads(saved)
         torch.set_flush_denormal(flush)
