@@ -660,6 +660,9 @@ def train(args):
                        "--exp-name, --seed or --logdir (or delete that directory)")
     if args.update_every % args.policy_delay:
         raise RunError("--update-every must be a multiple of --policy-delay")
+    if args.autotune and args.alpha == 0:  # log alpha is what is learned, and log 0 = -inf stays -inf
+        raise RunError("--autotune needs --alpha > 0: its value is where the learned alpha starts "
+                       "(--alpha 0 is meaningful only fixed: no entropy term)")
     device = torch.device("cuda" if args.device == "auto" and torch.cuda.is_available() else
                           "cpu" if args.device == "auto" else args.device)
     if device.type == "cuda" and not torch.cuda.is_available():

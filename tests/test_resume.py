@@ -124,6 +124,7 @@ BAD_INPUT = [
     (["--gamma", "1.5"], "--gamma: must be in [0, 1]"),
     (["--batch-size", "many"], "expected int, got 'many'"),
     (["--update-every", "5", "--policy-delay", "2"], "--update-every must be a multiple of --policy-delay"),
+    (["--alpha", "0", "--autotune"], "--autotune needs --alpha > 0"),
     (["--resume"], "no usable checkpoint"),
     (["--cudagraphs", "--device", "cpu"], "--cudagraphs needs a CUDA device"),
     (["--threads", "-2"], "--threads: must be >= 0"),

@@ -272,6 +272,17 @@ def test_refuses_to_overwrite_a_run(tmp_path):
     assert open(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sac"), "progress.csv")).read() == before
 
 
+@pytest.mark.parametrize("module", [sac, sarc])
+def test_autotune_from_alpha_0_is_refused_before_anything_is_written(tmp_path, capsys, module):
+    # log alpha is what --autotune learns; from --alpha 0 it would start (and stay) at -inf
+    with pytest.raises(SystemExit) as e:
+        module.main(["--logdir", str(tmp_path), "--env", "Pendulum-v1", "--alpha", "0", "--autotune"])
+    assert e.value.code == 2 and "--autotune needs --alpha > 0" in capsys.readouterr().err
+    assert not os.listdir(tmp_path)
+    assert module.Agent(OBS, ACT, -np.ones(ACT), np.ones(ACT), module.parse_args(["--alpha", "0"]),
+                        torch.device("cpu")).log_alpha.exp().item() == 0.0  # fixed alpha 0: no entropy term
+
+
 # --- the optimised update equals SpinningUp's, written the plain way -------------------------
 def plain_critics(critics):
     """Two nn.Sequential MLPs (SpinningUp's MLPQFunction) holding the batched module's weights."""
