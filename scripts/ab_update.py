@@ -85,22 +85,29 @@ def compare(path_a, path_b, env_id="walker-walk", blocks=40, block=50, batch_siz
         for m in modules:
             torch.manual_seed(0)
             agents.append(m.Agent(*dims, m.parse_args(["--batch-size", str(batch_size)]), torch.device("cpu")))
-
-        def one_block(agent):
-            t0 = time.perf_counter()
-            for j, batch in enumerate(batches):
-                agent.update(batch, j)
-            return (time.perf_counter() - t0) / len(batches) * 1e3
-
-        for agent in agents:  # warm-up: optimizer state, allocator
-            one_block(agent)
-        times = ([], [])
-        for k in range(blocks):
-            for i in ((0, 1) if k % 2 == 0 else (1, 0)):
-                times[i].append(one_block(agents[i]))
+        steps = [lambda j, agent=agent: agent.update(batches[j], j) for agent in agents]
+        return interleave(steps, blocks, block)
     finally:
         torch.set_num_threads(saved)
         torch.set_flush_denormal(flush)
+
+
+def interleave(steps, blocks, block):
+    """Time two step functions (called with j = 0 .. block-1, the step's number in its block) in
+    alternating blocks: A B, then B A, ..., after one warm-up block each (optimizer state,
+    allocator). {a_ms, b_ms: median ms per step; ratio, q1, q3: median and quartiles of B/A}."""
+    def one_block(step):
+        t0 = time.perf_counter()
+        for j in range(block):
+            step(j)
+        return (time.perf_counter() - t0) / block * 1e3
+
+    for step in steps:
+        one_block(step)
+    times = ([], [])
+    for k in range(blocks):
+        for i in ((0, 1) if k % 2 == 0 else (1, 0)):
+            times[i].append(one_block(steps[i]))
     ratios = [b / a for a, b in zip(*times)]
     q1, _, q3 = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else (ratios[0],) * 3
     return {"a_ms": statistics.median(times[0]), "b_ms": statistics.median(times[1]),

@@ -35,6 +35,12 @@ SARC's gradient step over SAC's is also timed in this process, interleaved, with
 scripts/ab_update.py (whole runs in separate processes scatter by +-5% even in one invocation,
 more than the few percent between the two).
 
+The gradient step alone against SB3's: sac.py's against SB3 SAC's and td3.py's against SB3 TD3's,
+timed in this process, interleaved (ab_update.interleave), on the same random-action transitions,
+minibatch sampling included on both sides. The steps/s ratio above is this step's ratio diluted
+(or helped) by what else each library does per env step: acting, the env step, storing, and for
+SB3 its per-step bookkeeping (callbacks, logger, train() called once per env step).
+
 Evaluation child and trainer threads: with the test episodes in a child process, a trainer
 thread that shares a core with the busy child stalls each parallel region it is part of. Measured
 in this process, interleaved: sac.py's gradient-step time while a one-thread child runs test
@@ -193,14 +199,30 @@ def run_sb3(algo, seed, cfg):
     return json.loads(proc.stdout.strip().splitlines()[-1])["sps"], load
 
 
+def sb3_model(algo, env, seed, buffer_size=1_000_000):
+    """SB3 SAC or TD3 on env with the matched settings, logging nowhere."""
+    import numpy as np
+    from stable_baselines3 import SAC, TD3
+    from stable_baselines3.common.logger import Logger
+    from stable_baselines3.common.noise import NormalActionNoise
+    common = dict(learning_rate=1e-3, buffer_size=buffer_size, learning_starts=RANDOM_STEPS, batch_size=100,
+                  tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_kwargs=dict(net_arch=[256, 256]),
+                  seed=seed, device="cpu", verbose=0)
+    if algo == "sb3_sac":
+        model = SAC("MlpPolicy", env, ent_coef=0.2, **common)
+    else:
+        n = env.action_space.shape[0]
+        model = TD3("MlpPolicy", env, action_noise=NormalActionNoise(np.zeros(n), 0.1 * np.ones(n)), policy_delay=2,
+                    target_policy_noise=0.2, target_noise_clip=0.5, **common)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no SB3-<date> folder in /tmp
+    return model
+
+
 def sb3_child(algo, env_id, seed, warm, measure):
     """Train SB3 SAC/TD3 with the matched settings; print {"sps": ...} for steps warm..warm+measure."""
     sys.path.insert(0, ROOT)
-    import numpy as np
     import envs
-    from stable_baselines3 import SAC, TD3
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.noise import NormalActionNoise
 
     class Clock(BaseCallback):
         def __init__(self):
@@ -214,22 +236,46 @@ def sb3_child(algo, env_id, seed, warm, measure):
                 self.t1 = time.perf_counter()
             return True
 
-    env = envs.make_env(env_id, seed)
-    common = dict(learning_rate=1e-3, buffer_size=1_000_000, learning_starts=RANDOM_STEPS, batch_size=100,
-                  tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_kwargs=dict(net_arch=[256, 256]),
-                  seed=seed, device="cpu", verbose=0)
-    if algo == "sb3_sac":
-        model = SAC("MlpPolicy", env, ent_coef=0.2, **common)
-    else:
-        n = env.action_space.shape[0]
-        model = TD3("MlpPolicy", env, action_noise=NormalActionNoise(np.zeros(n), 0.1 * np.ones(n)), policy_delay=2,
-                    target_policy_noise=0.2, target_noise_clip=0.5, **common)
-    from stable_baselines3.common.logger import Logger
-    model.set_logger(Logger(folder=None, output_formats=[]))  # no SB3-<date> folder in /tmp
+    model = sb3_model(algo, envs.make_env(env_id, seed), seed)
     clock = Clock()
     # +1: the step at warm + measure must also have been trained on, like the others before it
     model.learn(total_timesteps=warm + measure + 1, callback=clock)
     print(json.dumps({"sps": measure / (clock.t1 - clock.t0)}))
+
+
+def fill_sb3_buffer(model, rb):
+    """Copy our ReplayBuffer's (o, a, r, o2, d) rows into the SB3 model's replay buffer, actions
+    rescaled to SB3's [-1, 1] convention."""
+    import numpy as np
+    for row in rb.data[:rb.size].numpy():
+        o, a, r, o2, d = np.split(row, np.cumsum(rb.dims)[:-1])
+        model.replay_buffer.add(o[None], o2[None], model.policy.scale_action(a)[None], r, d, [{}])
+
+
+def sb3_step_ratio(algo, env_id, threads, blocks=30, block=50):
+    """SB3's gradient step over ours (sac.py for SB3 SAC, td3.py for SB3 TD3), timed in this
+    process, interleaved (ab_update.interleave; A = ours, B = SB3), both on the same random-action
+    transitions. Each side's step is what its training loop does per gradient step: ours
+    agent.update(buffer.sample(100), j), SB3 model.train(gradient_steps=1), sampling included.
+    Subnormals are flushed for both (our train() does it, SB3 does not: this can only favour SB3)."""
+    import torch
+    sys.path.insert(0, ROOT)
+    import envs
+    ours = ab_update.load(os.path.join(ROOT, "sac.py" if algo == "sb3_sac" else "td3.py"), f"ours_{algo}")
+    env = envs.make_env(env_id, 0)
+    saved, flush = torch.get_num_threads(), torch.set_flush_denormal(True)
+    torch.set_num_threads(threads)
+    try:
+        rb, dims = ab_update.random_buffer(ours, env)
+        model = sb3_model(algo, env, 0, buffer_size=rb.size)
+        fill_sb3_buffer(model, rb)
+        torch.manual_seed(0)
+        agent = ours.Agent(*dims, ours.parse_args([]), torch.device("cpu"))
+        return ab_update.interleave([lambda j: agent.update(rb.sample(100), j),
+                                     lambda j: model.train(gradient_steps=1, batch_size=100)], blocks, block)
+    finally:
+        torch.set_num_threads(saved)
+        torch.set_flush_denormal(flush)
 
 
 def _test_episodes_child(conn, env_id, dims):
@@ -391,6 +437,10 @@ def main(argv=None):
         if "sac" in algos and "sarc" in algos and not cfg.quick:  # SARC's gradient step over SAC's, one process
             step_ratio = ab_update.compare(os.path.join(ROOT, "sac.py"), os.path.join(ROOT, "sarc.py"), cfg.env,
                                            threads=cfg.threads or torch.get_num_threads())
+        sb3_steps = {}  # SB3's gradient step over ours, one process: how much of the ratio is the update
+        for ours, sb3 in (("sac", "sb3_sac"), ("td3", "sb3_td3")):
+            if ours in algos and sb3 in algos and not cfg.quick:
+                sb3_steps[sb3] = sb3_step_ratio(sb3, cfg.env, cfg.threads or torch.get_num_threads())
         evals = None
         if not cfg.no_eval and os.path.exists(os.path.join(ROOT, "sac.py")):
             evals = {key: [] for key, *_ in EVAL_VARIANTS}
@@ -430,6 +480,13 @@ def main(argv=None):
         if a in sps and base in sps:
             vs_sb3 = f"   (base / {LABELS[sb3]} {fmt(paired_ratio(sps[base], sps[sb3]), '.3f')})" if sb3 in sps else ""
             print(f"  {LABELS[a] + ' / base':18s} {fmt(paired_ratio(sps[a], sps[base]), '.3f')}{vs_sb3}")
+    if sb3_steps:
+        print("\ngradient step alone, in one process, interleaved (sampling included; the rest of a training step is "
+              "acting, env step, storing):")
+        for sb3, r in sb3_steps.items():
+            what = f"{LABELS[sb3]} / {'sac.py' if sb3 == 'sb3_sac' else 'td3.py'} time"
+            print(f"  {what:25s} {r['ratio']:.3f} (quartiles {r['q1']:.3f}-{r['q3']:.3f}; "
+                  f"{r['b_ms']:.2f} against {r['a_ms']:.2f} ms)")
     if evals:
         print(f"\nevaluation overhead (sac.py, 10 test episodes every 4000 steps; wall time spent on evaluation "
               f"over training time, within each run):")
@@ -449,7 +506,8 @@ def main(argv=None):
     if cfg.json:
         with open(cfg.json, "w") as f:
             json.dump({"config": {k: v for k, v in vars(cfg).items() if not k.startswith("_")}, "sps": sps,
-                       "other_load": load, "eval": evals, "step_ratio_sarc_sac": step_ratio, "errors": errors},
+                       "other_load": load, "eval": evals, "step_ratio_sarc_sac": step_ratio,
+                       "step_ratio_sb3": sb3_steps, "errors": errors},
                       f, indent=2)
     return 1 if errors else 0
 

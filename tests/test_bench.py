@@ -6,6 +6,7 @@ import re
 import sys
 import types
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts"))
@@ -71,6 +72,9 @@ def test_table_from_stubbed_measurements(monkeypatch, capsys):
     monkeypatch.setattr(bench, "run_sb3", fake_sb3)
     monkeypatch.setattr(bench, "contention", lambda env_id: {1: (5.0, 1.07), 2: (4.25, 8.6)})
     monkeypatch.setattr(bench.ab_update, "compare", fake_compare)
+    monkeypatch.setattr(bench, "sb3_step_ratio", lambda algo, env_id, threads: (
+        {"a_ms": 5.0, "b_ms": 7.5, "ratio": 1.5, "q1": 1.45, "q3": 1.55} if algo == "sb3_sac" else
+        {"a_ms": 3.0, "b_ms": 4.2, "ratio": 1.4, "q1": 1.3, "q3": 1.45}))
     monkeypatch.setattr(bench.os, "cpu_count", lambda: 2)
     assert bench.main(["--repeats", "2"]) == 0
     out = capsys.readouterr().out
@@ -81,6 +85,8 @@ def test_table_from_stubbed_measurements(monkeypatch, capsys):
     assert re.search(r"test episodes in process \(--no-eval-process\) +\+12.0%", out)
     assert "sarc.py / sac.py gradient-step time, in one process, interleaved (scripts/ab_update.py): 1.040 " \
         "(quartiles 1.010-1.060; 5.20 against 5.00 ms)" in out
+    assert re.search(r"SB3 SAC / sac.py time +1.500 \(quartiles 1.450-1.550; 7.50 against 5.00 ms\)", out)
+    assert re.search(r"SB3 TD3 / td3.py time +1.400 \(quartiles 1.300-1.450; 4.20 against 3.00 ms\)", out)
     assert re.search(r"trainer 1 thread \(default with the child\) +x1.07 +\(child idle: 5.00 ms", out)
     assert re.search(r"trainer 2 threads \(one per core\) +x8.60 +\(child idle: 4.25 ms", out)
 
@@ -95,6 +101,36 @@ def test_contention_measures_each_trainer_thread_count():
     assert set(result) == {max(1, cores - 1), cores}
     assert all(ms > 0 and ratio > 0 for ms, ratio in result.values())
     assert torch.get_num_threads() == threads  # put back
+
+
+def test_sb3_buffer_holds_our_transitions_in_its_action_convention():
+    """The in-process SB3 comparison trains SB3 on our random-action transitions: the same rows,
+    actions rescaled from Pendulum's [-2, 2] to SB3's [-1, 1]."""
+    sys.path.insert(0, bench.ROOT)
+    import envs
+    import sac
+    env = envs.make_env("Pendulum-v1", 0)
+    rb, dims = bench.ab_update.random_buffer(sac, env, size=40)
+    model = bench.sb3_model("sb3_sac", env, 0, buffer_size=40)
+    bench.fill_sb3_buffer(model, rb)
+    o, a, r, o2, d = (x.numpy() for x in rb.data[:40].split(rb.dims, dim=1))
+    sb = model.replay_buffer
+    assert sb.full and sb.pos == 0
+    np.testing.assert_array_equal(sb.observations[:, 0], o)
+    np.testing.assert_array_equal(sb.next_observations[:, 0], o2)
+    np.testing.assert_allclose(sb.actions[:, 0], a / 2, rtol=0, atol=1e-7)
+    np.testing.assert_array_equal(sb.rewards, r)
+    np.testing.assert_array_equal(sb.dones, d)
+    assert np.abs(a).max() > 1  # the rescaling was exercised
+
+
+def test_sb3_step_ratio_times_both_and_restores_threads():
+    """The real measurement, briefly (Pendulum, 2 pairs of 3 gradient steps each)."""
+    import torch
+    threads = torch.get_num_threads()
+    r = bench.sb3_step_ratio("sb3_td3", "Pendulum-v1", 1, blocks=2, block=3)
+    assert r["a_ms"] > 0 and r["b_ms"] > 0 and r["q1"] <= r["ratio"] <= r["q3"]
+    assert torch.get_num_threads() == threads
 
 
 def test_baseline_checkout_is_interleaved_and_compared(monkeypatch, capsys, tmp_path):
