@@ -161,6 +161,17 @@ def test_ab_update_times_two_algorithm_files(capsys):
     assert re.search(r"B/A \d\.\d{3} \(quartiles .*3 pairs of 4 steps, Pendulum-v1, batch 16", capsys.readouterr().out)
 
 
+def test_interleave_alternates_blocks_after_one_warm_up_each():
+    import ab_update
+    calls = []
+    steps = [lambda j: calls.append(("A", j)), lambda j: calls.append(("B", j))]
+    r = ab_update.interleave(steps, blocks=3, block=2)
+    order = [name for name, j in calls[::2]]  # one entry per block
+    assert order == ["A", "B", "A", "B", "B", "A", "A", "B"]  # warm-up A B, then A B, B A, A B
+    assert [j for _, j in calls] == [0, 1] * 8
+    assert r["a_ms"] >= 0 and r["q1"] <= r["ratio"] <= r["q3"]
+
+
 def test_ab_update_refuses_a_file_without_agent(tmp_path):
     import ab_update
     (tmp_path / "notes.py").write_text("x = 1\n")
