@@ -13,6 +13,7 @@ minibatches, drawn from a replay buffer of random-action steps on --env. One thr
 subnormals flushed as in train().
 """
 import argparse
+import contextlib
 import importlib.util
 import os
 import statistics
@@ -75,9 +76,7 @@ def compare(path_a, path_b, env_id="walker-walk", blocks=40, block=50, batch_siz
         env = envs.make_env(env_id, 0)
     except envs.UnknownEnvError as e:
         sys.exit(f"ab_update.py: {e}")
-    saved, flush = torch.get_num_threads(), torch.set_flush_denormal(True)
-    torch.set_num_threads(threads)
-    try:
+    with timing_settings(threads):
         rb, dims = random_buffer(modules[0], env)
         torch.manual_seed(0)
         batches = [rb.sample(batch_size) for _ in range(block)]
@@ -87,6 +86,19 @@ def compare(path_a, path_b, env_id="walker-walk", blocks=40, block=50, batch_siz
             agents.append(m.Agent(*dims, m.parse_args(["--batch-size", str(batch_size)]), torch.device("cpu")))
         steps = [lambda j, agent=agent: agent.update(batches[j], j) for agent in agents]
         return interleave(steps, blocks, block)
+
+
+@contextlib.contextmanager
+def timing_settings(threads):
+    """torch at `threads` threads with subnormals flushed, as train() runs it; both put back after."""
+    import torch
+    # torch has no getter for the flush mode (set_flush_denormal returns whether it is supported):
+    # with flushing on, a float32 subnormal reads back as 0
+    saved, flush = torch.get_num_threads(), torch.tensor(1e-40).item() == 0.0
+    torch.set_flush_denormal(True)
+    torch.set_num_threads(threads)
+    try:
+        yield
     finally:
         torch.set_num_threads(saved)
         torch.set_flush_denormal(flush)

@@ -74,6 +74,7 @@ import ab_update  # scripts/ab_update.py
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OURS = ("sac", "sarc", "td3", "ddpg")
 SB3 = ("sb3_sac", "sb3_td3")
+SB3_PEER = {"sb3_sac": "sac", "sb3_td3": "td3"}  # ours, for the in-process gradient-step comparison
 LABELS = {"sac": "sac.py", "sarc": "sarc.py", "td3": "td3.py", "ddpg": "ddpg.py",
           "sb3_sac": "SB3 SAC", "sb3_td3": "SB3 TD3"}
 RANDOM_STEPS = 1000  # uniform random actions, no gradient step (ours: start_steps = update_after)
@@ -253,7 +254,7 @@ def fill_sb3_buffer(model, rb):
 
 
 def sb3_step_ratio(algo, env_id, threads, blocks=30, block=50):
-    """SB3's gradient step over ours (sac.py for SB3 SAC, td3.py for SB3 TD3), timed in this
+    """SB3's gradient step over ours (SB3_PEER: sac.py for SB3 SAC, td3.py for SB3 TD3), timed in this
     process, interleaved (ab_update.interleave; A = ours, B = SB3), both on the same random-action
     transitions. Each side's step is what its training loop does per gradient step: ours
     agent.update(buffer.sample(100), j), SB3 model.train(gradient_steps=1), sampling included.
@@ -261,11 +262,9 @@ def sb3_step_ratio(algo, env_id, threads, blocks=30, block=50):
     import torch
     sys.path.insert(0, ROOT)
     import envs
-    ours = ab_update.load(os.path.join(ROOT, "sac.py" if algo == "sb3_sac" else "td3.py"), f"ours_{algo}")
+    ours = ab_update.load(os.path.join(ROOT, f"{SB3_PEER[algo]}.py"), f"ours_{algo}")
     env = envs.make_env(env_id, 0)
-    saved, flush = torch.get_num_threads(), torch.set_flush_denormal(True)
-    torch.set_num_threads(threads)
-    try:
+    with ab_update.timing_settings(threads):
         rb, dims = ab_update.random_buffer(ours, env)
         model = sb3_model(algo, env, 0, buffer_size=rb.size)
         fill_sb3_buffer(model, rb)
@@ -273,9 +272,6 @@ def sb3_step_ratio(algo, env_id, threads, blocks=30, block=50):
         agent = ours.Agent(*dims, ours.parse_args([]), torch.device("cpu"))
         return ab_update.interleave([lambda j: agent.update(rb.sample(100), j),
                                      lambda j: model.train(gradient_steps=1, batch_size=100)], blocks, block)
-    finally:
-        torch.set_num_threads(saved)
-        torch.set_flush_denormal(flush)
 
 
 def _test_episodes_child(conn, env_id, dims):
@@ -319,30 +315,28 @@ def contention(env_id, rounds=6, window=1.5):
 
     cores = os.cpu_count() or 1
     counts = sorted({max(1, cores - 1), cores})
-    saved, flush = torch.get_num_threads(), torch.set_flush_denormal(True)
     ctx = multiprocessing.get_context("spawn")
     conn, child_conn = ctx.Pipe()
     proc = ctx.Process(target=_test_episodes_child, args=(child_conn, env_id, dims))
     proc.start()
     idle, ratio = {n: [] for n in counts}, {n: [] for n in counts}
-    try:
-        conn.recv()
-        ms_per_step(0.5)  # warm-up
-        for r in range(rounds):
-            for n in counts if r % 2 == 0 else counts[::-1]:
-                torch.set_num_threads(n)
-                idle[n].append(ms_per_step(window - 0.2))
-                conn.send(window)
-                ratio[n].append(ms_per_step(window - 0.2) / idle[n][-1])
-                conn.recv()
-    finally:
+    with ab_update.timing_settings(counts[0]):
         try:
-            conn.send(None)
-        except OSError:  # the child is gone; the error that ended the measurement is the one to see
-            pass
-        proc.join()
-        torch.set_num_threads(saved)
-        torch.set_flush_denormal(flush)
+            conn.recv()
+            ms_per_step(0.5)  # warm-up
+            for r in range(rounds):
+                for n in counts if r % 2 == 0 else counts[::-1]:
+                    torch.set_num_threads(n)
+                    idle[n].append(ms_per_step(window - 0.2))
+                    conn.send(window)
+                    ratio[n].append(ms_per_step(window - 0.2) / idle[n][-1])
+                    conn.recv()
+        finally:
+            try:
+                conn.send(None)
+            except OSError:  # the child is gone; the error that ended the measurement is the one to see
+                pass
+            proc.join()
     return {n: (median(idle[n]), median(ratio[n])) for n in counts}
 
 
@@ -433,14 +427,15 @@ def main(argv=None):
                 load[a].append(l)
                 print(f"  repeat {r + 1}/{cfg.repeats}  {label(a):14s} {sps[a][r]:7.1f} steps/s  "
                       f"(other load {l:.2f} cores, {time.time() - t_start:.0f}s)", flush=True)
-        step_ratio = None
-        if "sac" in algos and "sarc" in algos and not cfg.quick:  # SARC's gradient step over SAC's, one process
-            step_ratio = ab_update.compare(os.path.join(ROOT, "sac.py"), os.path.join(ROOT, "sarc.py"), cfg.env,
-                                           threads=cfg.threads or torch.get_num_threads())
-        sb3_steps = {}  # SB3's gradient step over ours, one process: how much of the ratio is the update
-        for ours, sb3 in (("sac", "sb3_sac"), ("td3", "sb3_td3")):
-            if ours in algos and sb3 in algos and not cfg.quick:
-                sb3_steps[sb3] = sb3_step_ratio(sb3, cfg.env, cfg.threads or torch.get_num_threads())
+        step_ratio, sb3_steps = None, {}  # gradient steps alone, timed in this process
+        if not cfg.quick:
+            threads = cfg.threads or torch.get_num_threads()
+            if "sac" in algos and "sarc" in algos:  # SARC's over SAC's
+                step_ratio = ab_update.compare(os.path.join(ROOT, "sac.py"), os.path.join(ROOT, "sarc.py"), cfg.env,
+                                               threads=threads)
+            for sb3, ours in SB3_PEER.items():  # SB3's over ours: how much of the steps/s ratio is the update
+                if ours in algos and sb3 in algos:
+                    sb3_steps[sb3] = sb3_step_ratio(sb3, cfg.env, threads)
         evals = None
         if not cfg.no_eval and os.path.exists(os.path.join(ROOT, "sac.py")):
             evals = {key: [] for key, *_ in EVAL_VARIANTS}
@@ -484,7 +479,7 @@ def main(argv=None):
         print("\ngradient step alone, in one process, interleaved (sampling included; the rest of a training step is "
               "acting, env step, storing):")
         for sb3, r in sb3_steps.items():
-            what = f"{LABELS[sb3]} / {'sac.py' if sb3 == 'sb3_sac' else 'td3.py'} time"
+            what = f"{LABELS[sb3]} / {LABELS[SB3_PEER[sb3]]} time"
             print(f"  {what:25s} {r['ratio']:.3f} (quartiles {r['q1']:.3f}-{r['q3']:.3f}; "
                   f"{r['b_ms']:.2f} against {r['a_ms']:.2f} ms)")
     if evals:

@@ -12,6 +12,8 @@ import pytest
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts"))
 import bench  # noqa: E402
 
+ab_update = bench.ab_update  # scripts/ab_update.py
+
 
 def rows(*pairs):
     return [{"epoch": str(i + 1), "step": str(s), "SPS": str(v), "time": str(10 * (i + 1))}
@@ -71,7 +73,7 @@ def test_table_from_stubbed_measurements(monkeypatch, capsys):
     monkeypatch.setattr(bench, "run_ours", fake_ours)
     monkeypatch.setattr(bench, "run_sb3", fake_sb3)
     monkeypatch.setattr(bench, "contention", lambda env_id: {1: (5.0, 1.07), 2: (4.25, 8.6)})
-    monkeypatch.setattr(bench.ab_update, "compare", fake_compare)
+    monkeypatch.setattr(ab_update, "compare", fake_compare)
     monkeypatch.setattr(bench, "sb3_step_ratio", lambda algo, env_id, threads: (
         {"a_ms": 5.0, "b_ms": 7.5, "ratio": 1.5, "q1": 1.45, "q3": 1.55} if algo == "sb3_sac" else
         {"a_ms": 3.0, "b_ms": 4.2, "ratio": 1.4, "q1": 1.3, "q3": 1.45}))
@@ -110,7 +112,7 @@ def test_sb3_buffer_holds_our_transitions_in_its_action_convention():
     import envs
     import sac
     env = envs.make_env("Pendulum-v1", 0)
-    rb, dims = bench.ab_update.random_buffer(sac, env, size=40)
+    rb, dims = ab_update.random_buffer(sac, env, size=40)
     model = bench.sb3_model("sb3_sac", env, 0, buffer_size=40)
     bench.fill_sb3_buffer(model, rb)
     o, a, r, o2, d = (x.numpy() for x in rb.data[:40].split(rb.dims, dim=1))
@@ -144,7 +146,7 @@ def test_baseline_checkout_is_interleaved_and_compared(monkeypatch, capsys, tmp_
         return rows((1000, 1e4), (2000, s), (3000, s), (4000, s)), 0.0
 
     monkeypatch.setattr(bench, "run_ours", fake_ours)
-    monkeypatch.setattr(bench.ab_update, "compare", fake_compare)
+    monkeypatch.setattr(ab_update, "compare", fake_compare)
     assert bench.main(["--repeats", "1", "--no-eval", "--algos", "sac", "sarc", "td3", "--baseline", str(tmp_path)]) == 0
     assert calls == ["sac", "base:sac", "sarc", "base:sarc", "td3"]
     out = capsys.readouterr().out
@@ -153,16 +155,13 @@ def test_baseline_checkout_is_interleaved_and_compared(monkeypatch, capsys, tmp_
 
 
 def test_ab_update_times_two_algorithm_files(capsys):
-    import ab_update
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    r = ab_update.main([os.path.join(root, "sac.py"), os.path.join(root, "sarc.py"), "--env", "Pendulum-v1",
+    r = ab_update.main([os.path.join(bench.ROOT, "sac.py"), os.path.join(bench.ROOT, "sarc.py"), "--env", "Pendulum-v1",
                         "--blocks", "3", "--block", "4", "--batch-size", "16"])
     assert r["a_ms"] > 0 and r["b_ms"] > 0 and r["q1"] <= r["ratio"] <= r["q3"]
     assert re.search(r"B/A \d\.\d{3} \(quartiles .*3 pairs of 4 steps, Pendulum-v1, batch 16", capsys.readouterr().out)
 
 
 def test_interleave_alternates_blocks_after_one_warm_up_each():
-    import ab_update
     calls = []
     steps = [lambda j: calls.append(("A", j)), lambda j: calls.append(("B", j))]
     r = ab_update.interleave(steps, blocks=3, block=2)
@@ -173,9 +172,21 @@ def test_interleave_alternates_blocks_after_one_warm_up_each():
 
 
 def test_ab_update_refuses_a_file_without_agent(tmp_path):
-    import ab_update
     (tmp_path / "notes.py").write_text("x = 1\n")
     with pytest.raises(SystemExit, match="defines no Agent"):
         ab_update.main([str(tmp_path / "notes.py"), str(tmp_path / "notes.py"), "--env", "Pendulum-v1"])
     with pytest.raises(SystemExit, match="no such file"):
         ab_update.main([str(tmp_path / "missing.py"), str(tmp_path / "notes.py"), "--env", "Pendulum-v1"])
+
+
+def test_timing_settings_put_threads_and_subnormal_flushing_back_even_after_an_error():
+    import torch
+    threads, flushing = torch.get_num_threads(), torch.tensor(1e-40).item() == 0.0  # as the test found it
+    torch.set_flush_denormal(False)
+    with pytest.raises(RuntimeError):
+        with ab_update.timing_settings(3):
+            assert torch.get_num_threads() == 3
+            assert torch.tensor(1e-40).item() == 0.0  # subnormal flushed
+            raise RuntimeError
+    assert torch.get_num_threads() == threads and torch.tensor(1e-40).item() != 0.0
+    torch.set_flush_denormal(flushing)
