@@ -12,6 +12,7 @@ import argparse
 import collections
 import csv
 import json
+import math
 import multiprocessing
 import os
 import platform
@@ -605,28 +606,32 @@ def reduce_logs(agent, t):
 
 
 class Progress:
-    """A live line on a terminal; one line per epoch either way."""
+    """A live line on a terminal; one line per epoch either way. An epoch's line comes when its
+    evaluation is in (with the evaluation child, during a later epoch), so it gives that epoch's
+    own steps/s (progress.csv's SPS) and the ETA as of the step the run has reached."""
 
     def __init__(self, total, start):
         self.total, self.tty, self.last = total, sys.stdout.isatty(), 0.0
-        self.t0, self.s0 = time.time(), start
+        self.t0, self.s0, self.t = time.time(), start, start
 
-    def rate_eta(self, t):
-        sps = (t - self.s0) / max(time.time() - self.t0, 1e-9)
-        eta = (self.total - t) / max(sps, 1e-9)
-        return sps, f"{int(eta // 3600)}h{int(eta % 3600 // 60):02d}m"
+    def rate_eta(self):
+        """Mean steps/s since the start (or resume) and the time left at that rate, in whole minutes
+        rounded up (so 0h00m only at the end)."""
+        sps = (self.t - self.s0) / max(time.time() - self.t0, 1e-9)
+        minutes = math.ceil((self.total - self.t) / max(sps, 1e-9) / 60)
+        return sps, f"{minutes // 60}h{minutes % 60:02d}m"
 
     def step(self, t):
+        self.t = t
         if self.tty and time.time() - self.last > 1:
             self.last = time.time()
-            sps, eta = self.rate_eta(t)
+            sps, eta = self.rate_eta()
             print(f"\rstep {t}/{self.total}  {sps:.0f} steps/s  ETA {eta}  ", end="", flush=True)
 
     def epoch(self, epoch, t, row):
-        sps, eta = self.rate_eta(t)
         ret = f"{row['test_return']:.1f}" if "test_return" in row else "-"
         print(f"{chr(13) if self.tty else ''}epoch {epoch}  step {t}/{self.total}  test_return {ret}  "
-              f"{sps:.0f} steps/s  ETA {eta}", flush=True)
+              f"{row['SPS']:.0f} steps/s  ETA {self.rate_eta()[1]}", flush=True)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -94,3 +94,21 @@ def test_compiled_update_equals_eager_update(module):
             torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-4)
     moved = max((p - q).abs().max().item() for p, q in zip(eager.actor.parameters(), start.parameters()))
     assert moved > 1e-3  # the steps did change the actor
+
+
+@pytest.mark.parametrize("module", list(MODULES.values()))
+def test_epoch_line_gives_the_epochs_own_rate_and_the_eta_from_the_step_reached(monkeypatch, capsys, module):
+    # Epoch 1's evaluation comes in during epoch 2: its line is printed at step 8000, 40 s in.
+    clock = [1000.0]
+    monkeypatch.setattr(module.time, "time", lambda: clock[0])
+    lines = []
+    for total in (20_000, 2_000_000):
+        progress = module.Progress(total, 0)
+        for t in (4000, 8000):
+            clock[0] += 20
+            progress.step(t)
+        progress.epoch(1, 4000, {"epoch": 1, "step": 4000, "test_return": 12.34, "SPS": 250.0})
+        lines += capsys.readouterr().out.splitlines()
+    # 200 steps/s so far: 12,000 steps left = 60 s = 1 min; 1,992,000 steps = 9960 s = 166 min
+    assert lines == ["epoch 1  step 4000/20000  test_return 12.3  250 steps/s  ETA 0h01m",
+                     "epoch 1  step 4000/2000000  test_return 12.3  250 steps/s  ETA 2h46m"]
