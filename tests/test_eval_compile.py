@@ -74,12 +74,15 @@ def test_threads_flag_reaches_torch(tmp_path):
     assert config["torch_threads"] == 2 and config["args"]["threads"] == 2
 
 
-@pytest.mark.parametrize("module", [sarc, td3])
-def test_compiled_update_equals_eager_update(module):
+@pytest.mark.parametrize("module,flag", [(sarc, "--compile"), (td3, "--compile"), (sac, "--cudagraphs"),
+                                         (ddpg, "--cudagraphs")])
+def test_compiled_update_equals_eager_update(module, flag):
     """--compile on CPU (inductor): the same parameters after a few gradient steps, to float
-    rounding; fallback_random makes it draw the same noise."""
+    rounding; fallback_random makes it draw the same noise. --cudagraphs' update path (mode
+    reduce-overhead, a step mark per update, logged values copied) runs here too: train() allows
+    it only on CUDA, but on a CPU agent inductor compiles the same losses without graphs."""
     agents = []
-    for flags in ([], ["--compile"]):
+    for flags in ([], [flag]):
         torch.manual_seed(0)
         args = module.parse_args(["--batch-size", "16", *flags])
         agents.append(module.Agent(5, 2, -np.ones(2), np.ones(2), args, torch.device("cpu")))
