@@ -8,8 +8,9 @@
 Measures steady-state environment steps per second once gradient steps have started, with
 start-up (imports, env construction, buffer allocation), the random-action phase and the first
 epoch of updates excluded. Every measurement is a fresh process; the repeats are interleaved
-(sac, sarc, td3, ddpg, SB3 SAC, SB3 TD3, then again, each repeat's order rotated by two), and the table gives medians over repeats
-and ratios (the median over repeats of the per-repeat ratio, so slow drifts in machine load cancel).
+(sac, sarc, td3, ddpg, SB3 SAC, SB3 TD3, then again, each repeat's order rotated by two and
+reversed in every other repeat), and the table gives medians over repeats and ratios (the median
+over repeats of the per-repeat ratio, so slow drifts in machine load cancel).
 
 Matched settings: walker-walk, batch 100, 256x256 MLPs, lr 1e-3, gamma 0.99, polyak 0.995
 (SB3 tau 0.005), fixed alpha 0.2 (SB3 ent_coef=0.2), TD3 exploration noise 0.1, target noise
@@ -163,6 +164,14 @@ def child_env(threads):
     if threads > 0:
         env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
     return env
+
+
+def repeat_order(algos, r):
+    """The order of repeat r: the list rotated by 2r, and reversed in odd repeats, so that no script
+    always goes first and neighbours (sac.py, sarc.py) take turns at going first."""
+    k = 2 * r % len(algos)
+    order = algos[k:] + algos[:k]
+    return order[::-1] if r % 2 else order
 
 
 def run_ours(algo, seed, cfg, tmp, extra=(), steps_per_epoch=None, eval_episodes=0, eval_process=True):
@@ -410,8 +419,7 @@ def main(argv=None):
     t_start = time.time()
     with tempfile.TemporaryDirectory(prefix="sarc_bench_") as tmp:
         for r in range(cfg.repeats):
-            k = 2 * r % len(algos)  # each repeat starts further down the list: no script always goes first
-            for a in algos[k:] + algos[:k]:
+            for a in repeat_order(algos, r):
                 if a in errors:
                     continue
                 try:

@@ -49,6 +49,15 @@ def test_ratios():
     assert bench.median([None, 1.0, 3.0]) == 2.0
 
 
+def test_repeat_order_rotates_and_alternates_neighbours():
+    algos = ["sac", "sarc", "td3", "ddpg", "sb3_sac", "sb3_td3"]
+    orders = [bench.repeat_order(algos, r) for r in range(4)]
+    assert orders == [algos, ["sarc", "sac", "sb3_td3", "sb3_sac", "ddpg", "td3"],
+                      ["sb3_sac", "sb3_td3", "sac", "sarc", "td3", "ddpg"], algos[::-1]]
+    assert all(sorted(o) == sorted(algos) for o in orders)
+    assert [bench.repeat_order(["sac", "sarc"], r) for r in range(3)] == [["sac", "sarc"], ["sarc", "sac"], ["sac", "sarc"]]
+
+
 def test_step_budget():
     cfg = bench.parse_args([])
     assert (cfg.first_measured, cfg.total_steps, cfg.steps_per_epoch) == (2000, 4000, 1000)
