@@ -2,6 +2,8 @@
 
     python scripts/ab_update.py sac.py sarc.py                 # SARC's gradient step over SAC's
     python scripts/ab_update.py /tmp/before/sarc.py sarc.py    # after a change over before it
+    python scripts/ab_update.py sarc.py sarc.py --b-args=--compile          # torch.compile over eager
+    python scripts/ab_update.py sarc.py sarc.py --device cuda --b-args="--compile --cudagraphs"
 
 scripts/bench.py times whole runs, one process each, and this machine's speed drifts by +-20% within
 minutes; a change of a few percent in the gradient step drowns in that. Here both agents live in
@@ -9,13 +11,15 @@ one process and take turns: blocks of --block gradient steps alternate (A B, the
 block's time is paired with the other's next to it, and the median over --blocks pairs of B's time
 over A's is printed with its quartiles (the same file against itself gives about 1.00 with
 quartiles about +-0.04 at 40 blocks). Both agents start from the same seed and step on the same
-minibatches, drawn from a replay buffer of random-action steps on --env. One thread by default,
-subnormals flushed as in train().
+minibatches, drawn from a replay buffer of random-action steps on --env; each agent gets its
+file's defaults plus --a-args / --b-args. One thread by default, subnormals flushed as in train();
+with --device cuda each block ends with a synchronize, so its time covers the GPU's work.
 """
 import argparse
 import contextlib
 import importlib.util
 import os
+import shlex
 import statistics
 import sys
 import time
@@ -59,15 +63,31 @@ def parse_args(argv=None):
     p.add_argument("--block", type=int, default=50, help="gradient steps per block")
     p.add_argument("--batch-size", type=int, default=100, help="minibatch size")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--device", choices=["cpu", "cuda"], default="cpu", help="where the agents and minibatches live")
+    p.add_argument("--a-args", default="", help="flags for A's agent, e.g. --a-args='--hidden-sizes 400 300'")
+    p.add_argument("--b-args", default="", help="flags for B's agent, e.g. --b-args=--compile")
     cfg = p.parse_args(argv)
     if cfg.blocks < 1 or cfg.block < 1 or cfg.threads < 1:
         p.error("--blocks, --block and --threads must be >= 1")
     return cfg
 
 
-def compare(path_a, path_b, env_id="walker-walk", blocks=40, block=50, batch_size=100, threads=1):
+def compare(path_a, path_b, env_id="walker-walk", blocks=40, block=50, batch_size=100, threads=1,
+            a_args=(), b_args=(), device="cpu"):
     """{a_ms, b_ms: median ms per gradient step; ratio, q1, q3: median and quartiles of B/A}.
     Sets torch's thread count and subnormal flushing for the measurement and puts them back."""
+    import torch
+    if device == "cuda" and not torch.cuda.is_available():
+        sys.exit("ab_update.py: --device cuda: no CUDA device here")
+    with timing_settings(threads):
+        agents, batches = agents_and_batches(path_a, path_b, env_id, block, batch_size, a_args, b_args, device)
+        steps = [lambda j, agent=agent: agent.update(batches[j], j) for agent in agents]
+        return interleave(steps, blocks, block, torch.cuda.synchronize if device == "cuda" else None)
+
+
+def agents_and_batches(path_a, path_b, env_id, n_batches, batch_size=100, a_args=(), b_args=(), device="cpu"):
+    """The Agents of the two files, each from seed 0 with its file's defaults plus a_args / b_args,
+    and n_batches minibatches of random-action transitions on env_id, all on device."""
     sys.path.insert(0, ROOT)
     import torch
     import envs
@@ -76,16 +96,14 @@ def compare(path_a, path_b, env_id="walker-walk", blocks=40, block=50, batch_siz
         env = envs.make_env(env_id, 0)
     except envs.UnknownEnvError as e:
         sys.exit(f"ab_update.py: {e}")
-    with timing_settings(threads):
-        rb, dims = random_buffer(modules[0], env)
+    rb, dims = random_buffer(modules[0], env)
+    torch.manual_seed(0)
+    batches = [tuple(x.to(device) for x in rb.sample(batch_size)) for _ in range(n_batches)]
+    agents = []
+    for m, extra in zip(modules, (a_args, b_args)):
         torch.manual_seed(0)
-        batches = [rb.sample(batch_size) for _ in range(block)]
-        agents = []
-        for m in modules:
-            torch.manual_seed(0)
-            agents.append(m.Agent(*dims, m.parse_args(["--batch-size", str(batch_size)]), torch.device("cpu")))
-        steps = [lambda j, agent=agent: agent.update(batches[j], j) for agent in agents]
-        return interleave(steps, blocks, block)
+        agents.append(m.Agent(*dims, m.parse_args(["--batch-size", str(batch_size), *extra]), torch.device(device)))
+    return agents, batches
 
 
 @contextlib.contextmanager
@@ -104,14 +122,17 @@ def timing_settings(threads):
         torch.set_flush_denormal(flush)
 
 
-def interleave(steps, blocks, block):
+def interleave(steps, blocks, block, sync=None):
     """Time two step functions (called with j = 0 .. block-1, the step's number in its block) in
     alternating blocks: A B, then B A, ..., after one warm-up block each (optimizer state,
-    allocator). {a_ms, b_ms: median ms per step; ratio, q1, q3: median and quartiles of B/A}."""
+    allocator, compilation). sync(), if given, ends each block (torch.cuda.synchronize: queued GPU
+    work). {a_ms, b_ms: median ms per step; ratio, q1, q3: median and quartiles of B/A}."""
     def one_block(step):
         t0 = time.perf_counter()
         for j in range(block):
             step(j)
+        if sync is not None:
+            sync()
         return (time.perf_counter() - t0) / block * 1e3
 
     for step in steps:
@@ -128,10 +149,12 @@ def interleave(steps, blocks, block):
 
 def main(argv=None):
     cfg = parse_args(argv)
-    r = compare(cfg.a, cfg.b, cfg.env, cfg.blocks, cfg.block, cfg.batch_size, cfg.threads)
-    print(f"A {cfg.a}: {r['a_ms']:.3f} ms per gradient step   B {cfg.b}: {r['b_ms']:.3f} ms   "
+    r = compare(cfg.a, cfg.b, cfg.env, cfg.blocks, cfg.block, cfg.batch_size, cfg.threads,
+                shlex.split(cfg.a_args), shlex.split(cfg.b_args), cfg.device)
+    a, b = (" ".join([path, *([flags] if flags else [])]) for path, flags in ((cfg.a, cfg.a_args), (cfg.b, cfg.b_args)))
+    print(f"A {a}: {r['a_ms']:.3f} ms per gradient step   B {b}: {r['b_ms']:.3f} ms   "
           f"B/A {r['ratio']:.3f} (quartiles {r['q1']:.3f}-{r['q3']:.3f}; {cfg.blocks} pairs of {cfg.block} steps, "
-          f"{cfg.env}, batch {cfg.batch_size}, {cfg.threads} thread(s))")
+          f"{cfg.env}, batch {cfg.batch_size}, {cfg.threads} thread(s), {cfg.device})")
     return r
 
 

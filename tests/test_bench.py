@@ -170,13 +170,33 @@ def test_ab_update_times_two_algorithm_files(capsys):
     assert re.search(r"B/A \d\.\d{3} \(quartiles .*3 pairs of 4 steps, Pendulum-v1, batch 16", capsys.readouterr().out)
 
 
+def test_ab_update_gives_each_agent_its_own_flags(capsys):
+    sac_py = os.path.join(bench.ROOT, "sac.py")
+    (a, b), batches = ab_update.agents_and_batches(sac_py, sac_py, "Pendulum-v1", 3, 16, b_args=["--hidden-sizes", "8"])
+    assert [tuple(w.shape) for w in a.qf.weights] == [(2, 4, 256), (2, 256, 256), (2, 256, 1)]
+    assert [tuple(w.shape) for w in b.qf.weights] == [(2, 4, 8), (2, 8, 1)]
+    assert a.args.hidden_sizes == [256, 256] and b.args.hidden_sizes == [8] and a.args.batch_size == 16
+    assert len(batches) == 3 and [tuple(x.shape) for x in batches[0]] == [(16, 3), (16, 1), (16,), (16, 3), (16,)]
+    ab_update.main([sac_py, sac_py, "--env", "Pendulum-v1", "--blocks", "2", "--block", "2", "--batch-size", "16",
+                    "--b-args=--hidden-sizes 8"])
+    assert re.search(r"^A \S*sac.py: .* B \S*sac.py --hidden-sizes 8: .*, 1 thread\(s\), cpu\)$", capsys.readouterr().out)
+
+
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="tests the refusal where there is no GPU")
+def test_ab_update_refuses_cuda_without_a_gpu():
+    sac_py = os.path.join(bench.ROOT, "sac.py")
+    with pytest.raises(SystemExit, match="--device cuda: no CUDA device here"):
+        ab_update.main([sac_py, sac_py, "--env", "Pendulum-v1", "--device", "cuda"])
+
+
 def test_interleave_alternates_blocks_after_one_warm_up_each():
     calls = []
     steps = [lambda j: calls.append(("A", j)), lambda j: calls.append(("B", j))]
-    r = ab_update.interleave(steps, blocks=3, block=2)
-    order = [name for name, j in calls[::2]]  # one entry per block
-    assert order == ["A", "B", "A", "B", "B", "A", "A", "B"]  # warm-up A B, then A B, B A, A B
-    assert [j for _, j in calls] == [0, 1] * 8
+    r = ab_update.interleave(steps, blocks=3, block=2, sync=lambda: calls.append(("sync", None)))
+    assert [name for name, _ in calls if name != "sync"][::2] == ["A", "B", "A", "B", "B", "A", "A", "B"]  # warm-up
+    # A B, then A B, B A, A B; each block of two steps ends with a sync
+    assert calls[:3] == [("A", 0), ("A", 1), ("sync", None)] and len(calls) == 8 * 3
+    assert [j for name, j in calls if name != "sync"] == [0, 1] * 8
     assert r["a_ms"] >= 0 and r["q1"] <= r["ratio"] <= r["q3"]
 
 
