@@ -8,11 +8,13 @@ import types
 
 import numpy as np
 import pytest
+import torch
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts"))
 import bench  # noqa: E402
 
 ab_update = bench.ab_update  # scripts/ab_update.py
+SAC_PY, SARC_PY = (os.path.join(bench.ROOT, f) for f in ("sac.py", "sarc.py"))
 
 
 def rows(*pairs):
@@ -105,7 +107,6 @@ def test_table_from_stubbed_measurements(monkeypatch, capsys):
 def test_contention_measures_each_trainer_thread_count():
     """The real measurement, briefly: a child process runs test episodes on request while the
     trainer times gradient steps, for (cores - 1) and one thread per core."""
-    import torch
     threads = torch.get_num_threads()
     result = bench.contention("Pendulum-v1", rounds=1, window=0.4)
     cores = os.cpu_count() or 1
@@ -137,7 +138,6 @@ def test_sb3_buffer_holds_our_transitions_in_its_action_convention():
 
 def test_sb3_step_ratio_times_both_and_restores_threads():
     """The real measurement, briefly (Pendulum, 2 pairs of 3 gradient steps each)."""
-    import torch
     threads = torch.get_num_threads()
     r = bench.sb3_step_ratio("sb3_td3", "Pendulum-v1", 1, blocks=2, block=3)
     assert r["a_ms"] > 0 and r["b_ms"] > 0 and r["q1"] <= r["ratio"] <= r["q3"]
@@ -164,38 +164,36 @@ def test_baseline_checkout_is_interleaved_and_compared(monkeypatch, capsys, tmp_
 
 
 def test_ab_update_times_two_algorithm_files(capsys):
-    r = ab_update.main([os.path.join(bench.ROOT, "sac.py"), os.path.join(bench.ROOT, "sarc.py"), "--env", "Pendulum-v1",
+    r = ab_update.main([SAC_PY, SARC_PY, "--env", "Pendulum-v1",
                         "--blocks", "3", "--block", "4", "--batch-size", "16"])
     assert r["a_ms"] > 0 and r["b_ms"] > 0 and r["q1"] <= r["ratio"] <= r["q3"]
     assert re.search(r"B/A \d\.\d{3} \(quartiles .*3 pairs of 4 steps, Pendulum-v1, batch 16", capsys.readouterr().out)
 
 
 def test_ab_update_gives_each_agent_its_own_flags(capsys):
-    sac_py = os.path.join(bench.ROOT, "sac.py")
-    (a, b), batches = ab_update.agents_and_batches(sac_py, sac_py, "Pendulum-v1", 3, 16, b_args=["--hidden-sizes", "8"])
+    (a, b), batches = ab_update.agents_and_batches(SAC_PY, SAC_PY, "Pendulum-v1", 3, 16, b_args=["--hidden-sizes", "8"])
     assert [tuple(w.shape) for w in a.qf.weights] == [(2, 4, 256), (2, 256, 256), (2, 256, 1)]
     assert [tuple(w.shape) for w in b.qf.weights] == [(2, 4, 8), (2, 8, 1)]
     assert a.args.hidden_sizes == [256, 256] and b.args.hidden_sizes == [8] and a.args.batch_size == 16
     assert len(batches) == 3 and [tuple(x.shape) for x in batches[0]] == [(16, 3), (16, 1), (16,), (16, 3), (16,)]
-    ab_update.main([sac_py, sac_py, "--env", "Pendulum-v1", "--blocks", "2", "--block", "2", "--batch-size", "16",
+    ab_update.main([SAC_PY, SAC_PY, "--env", "Pendulum-v1", "--blocks", "2", "--block", "2", "--batch-size", "16",
                     "--b-args=--hidden-sizes 8"])
     assert re.search(r"^A \S*sac.py: .* B \S*sac.py --hidden-sizes 8: .*, 1 thread\(s\), cpu\)$", capsys.readouterr().out)
 
 
-@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="tests the refusal where there is no GPU")
+@pytest.mark.skipif(torch.cuda.is_available(), reason="tests the refusal where there is no GPU")
 def test_ab_update_refuses_cuda_without_a_gpu():
-    sac_py = os.path.join(bench.ROOT, "sac.py")
     with pytest.raises(SystemExit, match="--device cuda: no CUDA device here"):
-        ab_update.main([sac_py, sac_py, "--env", "Pendulum-v1", "--device", "cuda"])
+        ab_update.main([SAC_PY, SAC_PY, "--env", "Pendulum-v1", "--device", "cuda"])
 
 
 def test_interleave_alternates_blocks_after_one_warm_up_each():
     calls = []
     steps = [lambda j: calls.append(("A", j)), lambda j: calls.append(("B", j))]
     r = ab_update.interleave(steps, blocks=3, block=2, sync=lambda: calls.append(("sync", None)))
-    assert [name for name, _ in calls if name != "sync"][::2] == ["A", "B", "A", "B", "B", "A", "A", "B"]  # warm-up
-    # A B, then A B, B A, A B; each block of two steps ends with a sync
-    assert calls[:3] == [("A", 0), ("A", 1), ("sync", None)] and len(calls) == 8 * 3
+    blocks = [name for name, _ in calls if name != "sync"][::2]  # one entry per block
+    assert blocks == ["A", "B", "A", "B", "B", "A", "A", "B"]  # warm-up A B, then A B, B A, A B
+    assert calls[:3] == [("A", 0), ("A", 1), ("sync", None)] and len(calls) == 8 * 3  # a sync ends each block
     assert [j for name, j in calls if name != "sync"] == [0, 1] * 8
     assert r["a_ms"] >= 0 and r["q1"] <= r["ratio"] <= r["q3"]
 
@@ -209,7 +207,6 @@ def test_ab_update_refuses_a_file_without_agent(tmp_path):
 
 
 def test_timing_settings_put_threads_and_subnormal_flushing_back_even_after_an_error():
-    import torch
     threads, flushing = torch.get_num_threads(), torch.tensor(1e-40).item() == 0.0  # as the test found it
     torch.set_flush_denormal(False)
     with pytest.raises(RuntimeError):
