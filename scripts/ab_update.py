@@ -151,7 +151,7 @@ def main(argv=None):
     cfg = parse_args(argv)
     r = compare(cfg.a, cfg.b, cfg.env, cfg.blocks, cfg.block, cfg.batch_size, cfg.threads,
                 shlex.split(cfg.a_args), shlex.split(cfg.b_args), cfg.device)
-    a, b = (" ".join([path, *([flags] if flags else [])]) for path, flags in ((cfg.a, cfg.a_args), (cfg.b, cfg.b_args)))
+    a, b = f"{cfg.a} {cfg.a_args}".strip(), f"{cfg.b} {cfg.b_args}".strip()
     print(f"A {a}: {r['a_ms']:.3f} ms per gradient step   B {b}: {r['b_ms']:.3f} ms   "
           f"B/A {r['ratio']:.3f} (quartiles {r['q1']:.3f}-{r['q3']:.3f}; {cfg.blocks} pairs of {cfg.block} steps, "
           f"{cfg.env}, batch {cfg.batch_size}, {cfg.threads} thread(s), {cfg.device})")
