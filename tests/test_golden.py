@@ -1,0 +1,47 @@
+"""Golden outputs: each algorithm script, run as a user would on a tiny walker-stand run, writes
+exactly the progress.csv (less its wall-clock columns) recorded in tests/golden/ before the run
+infrastructure moved into runlib.py. Any change to what a script computes (a loss, the polyak
+update, the schedule, the seeding, the evaluation) changes these numbers.
+
+Re-record only for a deliberate change of the arithmetic: SARC_RECORD_GOLDEN=1 pytest tests/test_golden.py
+"""
+import csv
+import io
+import os
+
+import pytest
+
+from helpers import ROOT, WALL_CLOCK, run_dir, run_script
+
+GOLDEN_DIR = os.path.join(ROOT, "tests", "golden")
+# 3 epochs of 1000 steps on one thread: random actions up to step 1000, gradient steps from 500 on
+# (2500 of them at the default batch of 100), one 500-step test episode per epoch.
+GOLDEN_ARGS = ["--env", "walker-stand", "--seed", "3", "--total-steps", "3000", "--steps-per-epoch", "1000",
+               "--start-steps", "1000", "--update-after", "500", "--eval-episodes", "1", "--max-ep-len", "500",
+               "--no-eval-process", "--threads", "1"]
+
+
+def progress_without_clock(path):
+    """progress.csv as text, the wall-clock columns removed; every other value as written."""
+    with open(os.path.join(path, "progress.csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    fields = [k for k in rows[0] if k not in WALL_CLOCK]
+    out = io.StringIO()
+    w = csv.DictWriter(out, fields, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return out.getvalue()
+
+
+@pytest.mark.parametrize("algo", ["sac", "sarc", "td3", "ddpg"])
+def test_script_reproduces_its_golden_progress(algo, tmp_path):
+    run_script(f"{algo}.py", tmp_path, *GOLDEN_ARGS)
+    got = progress_without_clock(run_dir(tmp_path, "walker-stand", algo, 3))
+    golden = os.path.join(GOLDEN_DIR, f"{algo}.csv")
+    if os.environ.get("SARC_RECORD_GOLDEN") == "1":
+        with open(golden, "w") as f:
+            f.write(got)
+    with open(golden) as f:
+        expected = f.read()
+    assert got.count("\n") == 4  # header and 3 epochs
+    assert got == expected, f"{algo}.py no longer reproduces {golden}:\n--- golden\n{expected}--- now\n{got}"
