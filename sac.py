@@ -89,6 +89,8 @@ def parse_args(argv=None):
     a("--alpha", type=nonneg_float, default=0.2, help="entropy coefficient, fixed (SpinningUp; paper Fig. 3: 0.1, 0.4)")
     a("--autotune", action="store_true", help="learn alpha towards entropy -|A| (off: the paper keeps alpha fixed)")
     a("--policy-delay", type=pos_int, default=1, help="actor step on every n-th critic step (2 = the paper's delayed SAC)")
+    a("--q-push", type=_checked(float, math.isfinite, "finite"), default=0.0, help="C: adds -C mean(q) per critic to "
+      "the critic loss (not in the paper; C = kappa is the push SARC exerts at --kink-grad 1, without its L1 part)")
     a("--logdir", default="runs", help="parent of the run directory")
     a("--exp-name", default=ALGO, help="name of this variant in the run directory and plots")
     a("--device", choices=["auto", "cpu", "cuda"], default="auto", help="auto = cuda when available")
@@ -269,8 +271,13 @@ class Agent:
             q_targ = self.qf_targ(o2, a2).min(0).values
             y = r + self.args.gamma * (1 - d) * (q_targ - alpha * logp_a2)
         q = self.qf(o, a)
-        qf_loss = ((q - y) ** 2).mean(1).sum()
-        return qf_loss, {"qf_loss": qf_loss.detach(), "qf_values": q.detach().mean()}
+        qf_mse = ((q - y) ** 2).mean(1).sum()
+        qf_loss, stats = qf_mse, {"qf_values": q.detach().mean()}
+        if self.args.q_push:  # -C mean(q) per critic: a constant upward pull on every q (DESIGN.md section 3)
+            q_push = -self.args.q_push * q.mean(1).sum()
+            qf_loss = qf_loss + q_push
+            stats.update(qf_mse=qf_mse.detach(), q_push=q_push.detach())
+        return qf_loss, {"qf_loss": qf_loss.detach(), **stats}
 
     def actor_loss(self, o, alpha):
         """alpha log pi(a|s) - min_i Q_phi_i(s, a) for a fresh a ~ pi(.|s); and log pi."""

@@ -92,6 +92,8 @@ def parse_args(argv=None):
     a("--alpha", type=nonneg_float, default=0.2, help="entropy coefficient, fixed (SpinningUp; paper Fig. 3: 0.1, 0.4)")
     a("--autotune", action="store_true", help="learn alpha towards entropy -|A| (off: the paper keeps alpha fixed)")
     a("--policy-delay", type=pos_int, default=1, help="actor step on every n-th critic step (2 = the paper's delayed SAC)")
+    a("--q-push", type=_checked(float, math.isfinite, "finite"), default=0.0, help="C: adds -C mean(q) per critic to "
+      "the critic loss (not in the paper; C = kappa is the push SARC exerts at --kink-grad 1, without its L1 part)")
     a("--kappa", type=nonneg_float, default=2.0, help="weight of the retrospective term (paper: 2 on every task)")
     a("--prev-update-every", type=pos_int, default=1, help="phi_prev <- phi every this many gradient steps (Algorithm 1: 1)")
     a("--kink-grad", type=float, default=1.0, help="derivative of |q - q_prev| at q == q_prev (1 reproduces the "
@@ -297,10 +299,14 @@ class Agent:
         q_prev = q.detach() if self.qf_prev is self.qf else self.qf_prev(o, a)
         retro_loss, gap_abs = retrospective_loss(q, q_prev, y, self.args.kappa, self.args.kink_grad)
         qf_mse = ((q - y) ** 2).mean(1).sum()
-        qf_loss = qf_mse + retro_loss
-        return qf_loss, {"qf_loss": qf_loss.detach(), "qf_values": q.detach().mean(), "qf_mse": qf_mse.detach(),
-                         "retro_loss": retro_loss.detach(), "retro_l1": (q - y).detach().abs().mean(),
-                         "retro_gap": gap_abs.detach().mean()}
+        qf_loss, stats = qf_mse + retro_loss, {"qf_values": q.detach().mean(), "qf_mse": qf_mse.detach(),
+                                               "retro_loss": retro_loss.detach(), "retro_l1": (q - y).detach().abs().mean(),
+                                               "retro_gap": gap_abs.detach().mean()}
+        if self.args.q_push:  # -C mean(q) per critic: a constant upward pull on every q (DESIGN.md section 3)
+            q_push = -self.args.q_push * q.mean(1).sum()
+            qf_loss = qf_loss + q_push
+            stats.update(qf_mse=qf_mse.detach(), q_push=q_push.detach())
+        return qf_loss, {"qf_loss": qf_loss.detach(), **stats}
 
     def actor_loss(self, o, alpha):
         """alpha log pi(a|s) - min_i Q_phi_i(s, a) for a fresh a ~ pi(.|s); and log pi."""

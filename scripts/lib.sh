@@ -25,6 +25,8 @@ note() { echo "$(basename "$0"): $*" >&2; }
 # ---- common options ----------------------------------------------------------------------
 ALGOS="sarc sac td3 ddpg"; ALGOS_SET=0
 ENVS=""; SEEDS="0 1 2 3 4"; LOGDIR=runs; PRESET_NAMES=""; DRY_RUN=0
+# --results DIR (absolute once parsed); run_one.sh gets it, and LOGDIR, from the environment.
+RESULTS=${SARC_SWEEP_RESULTS:-}; [[ -z ${SARC_SWEEP_LOGDIR:-} ]] || LOGDIR=$SARC_SWEEP_LOGDIR
 EXTRA_ARGS=()
 
 COMMON_USAGE="Runs: every (algorithm, task, seed) combination, or a preset of the paper's experiments.
@@ -32,7 +34,12 @@ COMMON_USAGE="Runs: every (algorithm, task, seed) combination, or a preset of th
                       preset's variants whose script or exp name is listed
   --envs \"E F ...\"    tasks (required without --preset; with --preset, replaces its tasks)
   --seeds \"S ...\"     seeds (default: \"0 1 2 3 4\")
-  --logdir DIR        parent of the run directories (default: runs)
+  --logdir DIR        parent of the run directories (default: runs); the study presets'
+                      runs go to DIR/PRESET/
+  --results DIR       keep each finished run's progress.csv and config.json in DIR (the same
+                      layout as under --logdir, e.g. DIR/mechanism/walker-stand__sac__s0/), and
+                      count a run as complete when DIR holds it to its last step, whatever
+                      --logdir holds: sweeps that span machines or sessions carry on from DIR
   --preset \"P ...\"    one or more of: $PRESETS (see --list-presets)
   --dry-run           print what would run, run nothing
   --list-presets      describe the presets and exit
@@ -55,14 +62,17 @@ parse_common_option() {
   if [[ $opt == --*=* ]]; then val=${opt#*=}; opt=${opt%%=*}; COMMON_SHIFT=1
   else val=${2-}; COMMON_SHIFT=2; fi
   case $opt in
-    --algos|--envs|--seeds|--logdir|--preset)
+    --algos|--envs|--seeds|--logdir|--preset|--results)
       if [[ $COMMON_SHIFT == 2 && $# -lt 2 ]]; then die "$opt needs a value"; fi ;;
   esac
   case $opt in
     --algos)  ALGOS=$val; ALGOS_SET=1 ;;
     --envs)   ENVS=$val ;;
     --seeds)  SEEDS=$val ;;
-    --logdir) LOGDIR=$val ;;
+    --logdir) [[ -n $val ]] || die "--logdir needs a value"
+              LOGDIR=$val; [[ $LOGDIR == / ]] || LOGDIR=${LOGDIR%/} ;;
+    --results) [[ -n $val ]] || die "--results needs a value"
+               RESULTS=$(realpath -m -- "$val") ;;
     --preset) PRESET_NAMES="$PRESET_NAMES $val" ;;
     --dry-run) DRY_RUN=1; COMMON_SHIFT=1 ;;
     --list-presets) list_presets; exit 0 ;;
@@ -72,14 +82,15 @@ parse_common_option() {
 }
 
 # ---- the run list ------------------------------------------------------------------------
-# _select_variants: fill VARIANT_LINES with "ENVS|SCRIPT EXP_NAME [FLAGS...]", one per variant
-# (with the preset's shared flags), from --preset/--algos/--envs.
+# _select_variants: fill VARIANT_LINES with "ENVS|SUBDIR|SCRIPT EXP_NAME [FLAGS...]", one per
+# variant (with the preset's shared flags; SUBDIR: the folder under LOGDIR, usually empty), from
+# --preset/--algos/--envs.
 _select_variants() {
   local p envs line script exp
   VARIANT_LINES=()
   if [[ -z ${PRESET_NAMES// /} ]]; then
     [[ -n ${ENVS// /} ]] || die "give --envs \"TASK ...\" or --preset NAME (one of: $PRESETS)"
-    for script in $ALGOS; do VARIANT_LINES+=("$ENVS|$script $script"); done
+    for script in $ALGOS; do VARIANT_LINES+=("$ENVS||$script $script"); done
     return 0
   fi
   for p in $PRESET_NAMES; do
@@ -88,7 +99,7 @@ _select_variants() {
     while read -r line; do
       read -r script exp _ <<<"$line"
       if (( ALGOS_SET )) && ! [[ " $ALGOS " == *" $script "* || " $ALGOS " == *" $exp "* ]]; then continue; fi
-      VARIANT_LINES+=("$envs|$line $PAPER_FLAGS")
+      VARIANT_LINES+=("$envs|$(preset_subdir "$p")|$line $(preset_flags "$p")")
     done < <(preset_variants "$p")
   done
   (( ${#VARIANT_LINES[@]} )) || die "no variant of preset(s)${PRESET_NAMES} left after --algos '$ALGOS'"
@@ -98,7 +109,7 @@ _select_variants() {
 # first). Runs named twice (presets share runs) are kept once; two different commands for the
 # same run directory are an error.
 build_run_list() {
-  local out=$1 seed envs variant env script exp rundir entry line a n=0
+  local out=$1 seed envs variant env script exp rundir logdir sub entry line a n=0
   local -a flags args
   local -A seen=()
   : >"$out"
@@ -109,13 +120,14 @@ build_run_list() {
   for seed in $SEEDS; do
     [[ $seed =~ ^[0-9]+$ ]] || die "seed '$seed' is not a non-negative integer"
     for line in "${VARIANT_LINES[@]}"; do
-      envs=${line%%|*}; variant=${line#*|}
+      IFS='|' read -r envs sub variant <<<"$line"
+      logdir=$LOGDIR${sub:+/$sub}
       read -r script exp _ <<<"$variant"
       read -r -a flags <<<"$variant"; flags=("${flags[@]:2}")
       [[ -f $SCRIPTS_DIR/$script.py ]] || die "no $SCRIPTS_DIR/$script.py (algorithm '$script'; set SARC_SCRIPTS_DIR?)"
       for env in $envs; do
-        rundir="$LOGDIR/${env}__${exp}__s${seed}"
-        args=(--env "$env" --seed "$seed" --logdir "$LOGDIR" --exp-name "$exp" "${flags[@]}" "${EXTRA_ARGS[@]}")
+        rundir="$logdir/${env}__${exp}__s${seed}"
+        args=(--env "$env" --seed "$seed" --logdir "$logdir" --exp-name "$exp" "${flags[@]}" "${EXTRA_ARGS[@]}")
         entry=$(IFS=$'\t'; echo "$rundir"$'\t'"$SCRIPTS_DIR/$script.py"$'\t'"${args[*]}")
         if [[ -n ${seen[$rundir]+x} ]]; then
           [[ ${seen[$rundir]} == "$entry" ]] || die "$rundir is asked for with different flags by the presets given"
@@ -150,11 +162,38 @@ run_command() { CMD=("$PYTHON" "$RUN_SCRIPT" "${RUN_ARGS[@]}"); }
 quote_cmd() { local s; s=$(printf '%q ' "$@"); echo "${s% }"; }
 
 # ---- the state of a run directory ----------------------------------------------------------
-# run_state DIR: complete (final_model.pt), resume (a checkpoint, no final model), stale (other
-# files, no checkpoint: the algorithm scripts refuse such a directory) or fresh.
+# result_dir_of RUN_DIR: where --results keeps that run (RUN_DIR's path below LOGDIR, under RESULTS).
+result_dir_of() { echo "$RESULTS/${1#"$LOGDIR"/}"; }
+
+# in_results RUN_DIR [TOTAL_STEPS]: true when --results holds the run, to TOTAL_STEPS if given.
+in_results() {
+  local r last
+  [[ -n $RESULTS ]] || return 1
+  r=$(result_dir_of "$1")
+  [[ -f $r/config.json && -f $r/progress.csv ]] || return 1
+  [[ -n ${2-} ]] || return 0
+  last=$(awk -F, 'NR > 1 && $2 != "" { s = $2 } END { print s + 0 }' "$r/progress.csv")
+  (( last >= $2 ))
+}
+
+# save_result RUN_DIR: copy the finished run's progress.csv and config.json to --results (a
+# complete copy or none: written beside, then renamed into place).
+save_result() {
+  local r tmp
+  r=$(result_dir_of "$1")
+  mkdir -p "$(dirname "$r")"
+  tmp=$(mktemp -d "$r.tmp.XXXXXX")
+  cp "$1/progress.csv" "$1/config.json" "$tmp/"
+  rm -rf "$r"
+  mv "$tmp" "$r"
+}
+
+# run_state DIR [TOTAL_STEPS]: complete (final_model.pt, or held by --results to TOTAL_STEPS),
+# resume (a checkpoint, no final model), stale (other files, no checkpoint: the algorithm scripts
+# refuse such a directory) or fresh.
 run_state() {
   local d=$1
-  if [[ -e $d/final_model.pt ]]; then echo complete
+  if [[ -e $d/final_model.pt ]] || in_results "$d" "${2-}"; then echo complete
   elif [[ -e $d/checkpoint.pt || -e $d/checkpoint.prev.pt || -e $d/checkpoint.pt.new ]]; then echo resume
   elif [[ -d $d && -n $(find "$d" -mindepth 1 -maxdepth 1 ! -name sweep.log -print -quit) ]]; then echo stale
   else echo fresh; fi
@@ -178,7 +217,7 @@ dry_run() {
   n=$(wc -l <"$list")
   while IFS= read -r line; do
     parse_run "$line"; run_command
-    state=$(run_state "$RUN_DIR")
+    state=$(run_state "$RUN_DIR" "$(total_steps_of "${RUN_ARGS[@]}")")
     case $state in
       complete) echo "# complete, skipped: $RUN_DIR"; complete=$((complete + 1)); continue ;;
       resume) CMD+=(--resume) ;;

@@ -5,14 +5,18 @@
 # A preset is a task list and a list of variants. A variant is one line
 #     SCRIPT EXP_NAME [FLAGS...]
 # meaning: run SCRIPT.py with --exp-name EXP_NAME and FLAGS. Every preset run also gets
-# PAPER_FLAGS (2M steps, as in the paper). Presets reuse the plain exp names (sarc, sac, ...)
-# for runs that are identical to table1's, so those run directories are shared: after table1,
-# `--preset delayed` only has delayed SAC left to run.
+# the preset's flags (preset_flags: PAPER_FLAGS, 2M steps as in the paper, for the paper's
+# experiments). The paper's presets reuse the plain exp names (sarc, sac, ...) for runs that are
+# identical to table1's, so those run directories are shared: after table1, `--preset delayed`
+# only has delayed SAC left to run. Our own studies (mechanism, autotune, fingerspin, kappa) run
+# fewer steps, so their runs live in LOGDIR/PRESET/ (preset_subdir): a 100k-step
+# walker-stand__sac__s0 must never pass for table1's 2M-step one.
 
 DMC_TASKS="walker-stand walker-walk finger-spin cheetah-run reacher-easy reacher-hard"
 BULLET_TASKS="AntBulletEnv-v0 HalfCheetahBulletEnv-v0 HopperBulletEnv-v0 ReacherBulletEnv-v0 Walker2DBulletEnv-v0"
 PAPER_FLAGS="--total-steps 2000000"
-PRESETS="table1 pybullet delayed alpha qerror net400300"
+PRESETS="table1 pybullet delayed alpha qerror net400300 mechanism autotune fingerspin kappa"
+STUDY_PRESETS="mechanism autotune fingerspin kappa"  # ours, beyond the paper (DESIGN.md section 6)
 
 # preset_describe NAME: one line for --help and --list-presets.
 preset_describe() {
@@ -23,6 +27,10 @@ preset_describe() {
     alpha)     echo "SARC, SAC at alpha 0.1 and 0.4 on finger-spin, walker-stand, walker-walk (Fig. 3): 60 runs" ;;
     qerror)    echo "SARC, SAC on finger-spin, cheetah-run, walker-stand; plot q_error (Fig. 4): 30 runs" ;;
     net400300) echo "SARC, SAC with hidden sizes 400 300 on the 6 DMC and 5 PyBullet tasks (Fig. 5, Appendix B): 110 runs" ;;
+    mechanism) echo "100k steps: sac, sarc, sarc_kink0 (the L1 alone), sac_push2 (the push alone) on walker-stand, cheetah-run: 40 runs" ;;
+    autotune)  echo "100k steps: sac and sarc with --autotune on walker-stand, cheetah-run: 20 runs" ;;
+    fingerspin) echo "200k steps: sac and sarc on finger-spin: 10 runs" ;;
+    kappa)     echo "100k steps: sarc at kappa 1 and 4 (tau 3/4, 9/10) on cheetah-run: 10 runs" ;;
     *) return 1 ;;
   esac
 }
@@ -36,6 +44,9 @@ preset_envs() {
     alpha)     echo "finger-spin walker-stand walker-walk" ;;
     qerror)    echo "finger-spin cheetah-run walker-stand" ;;
     net400300) echo "$DMC_TASKS $BULLET_TASKS" ;;
+    mechanism|autotune) echo "walker-stand cheetah-run" ;;
+    fingerspin) echo "finger-spin" ;;
+    kappa)     echo "cheetah-run" ;;
     *) return 1 ;;
   esac
 }
@@ -50,6 +61,22 @@ preset_variants() {
                                    "sac sac_alpha0.1 --alpha 0.1" "sac sac_alpha0.4 --alpha 0.4" ;;
     net400300)       printf '%s\n' "sarc sarc_400x300 --hidden-sizes 400 300" \
                                    "sac sac_400x300 --hidden-sizes 400 300" ;;
+    mechanism)       printf '%s\n' "sac sac" "sarc sarc" "sarc sarc_kink0 --kink-grad 0" "sac sac_push2 --q-push 2" ;;
+    autotune)        printf '%s\n' "sac sac_autotune --autotune" "sarc sarc_autotune --autotune" ;;
+    fingerspin)      printf '%s\n' "sac sac" "sarc sarc" ;;
+    kappa)           printf '%s\n' "sarc sarc_kappa1 --kappa 1" "sarc sarc_kappa4 --kappa 4" ;;
     *) return 1 ;;
   esac
 }
+
+# preset_flags NAME: the flags every run of the preset gets (before the variant's own).
+preset_flags() {
+  case $1 in
+    mechanism|autotune|kappa) echo "--total-steps 100000" ;;
+    fingerspin) echo "--total-steps 200000" ;;
+    *) echo "$PAPER_FLAGS" ;;
+  esac
+}
+
+# preset_subdir NAME: the folder under LOGDIR (and under --results) of the preset's runs.
+preset_subdir() { if [[ " $STUDY_PRESETS " == *" $1 "* ]]; then echo "$1"; fi; }

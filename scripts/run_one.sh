@@ -10,6 +10,7 @@
 # two sweeps from running the same run at once.
 #
 # Environment: PYTHON, SARC_SWEEP_STATUS_DIR (where to write the status line for the summary),
+# SARC_SWEEP_RESULTS and SARC_SWEEP_LOGDIR (--results: skip a run it holds, copy a finished one),
 # SARC_SWEEP_QUIET=1 (no progress line on stdout).
 set -euo pipefail
 # shellcheck source=scripts/lib.sh
@@ -45,7 +46,7 @@ if command -v flock >/dev/null && ! flock -n 9; then
   exit 1
 fi
 
-case $(run_state "$RUN_DIR") in
+case $(run_state "$RUN_DIR" "$(total_steps_of "${RUN_ARGS[@]}")") in
   complete) report skipped 0; exit 0 ;;
   resume) CMD+=(--resume); ACTION=resume ;;
   stale)
@@ -85,7 +86,12 @@ fi
 trap - TERM INT USR1
 echo "=== exit $RC after $(( SECONDS - START ))s" >>"$LOG"
 
-if (( RC == 0 )) && [[ -e $RUN_DIR/final_model.pt ]]; then report "done" 0
+if (( RC == 0 )) && [[ -e $RUN_DIR/final_model.pt ]]; then
+  if [[ -n $RESULTS ]]; then
+    save_result "$RUN_DIR"
+    echo "=== kept progress.csv and config.json in $(result_dir_of "$RUN_DIR")" >>"$LOG"
+  fi
+  report "done" 0
 elif (( RC == 75 )); then
   report interrupted 75
   if (( REQUEUE )) && [[ -n ${SLURM_JOB_ID:-} ]]; then

@@ -79,7 +79,7 @@ build_run_list "$WORK/all.tsv"
 N_ALL=$(wc -l <"$WORK/all.tsv")
 while IFS= read -r line; do
   parse_run "$line"
-  [[ $(run_state "$RUN_DIR") == complete ]] || echo "$line" >>"$WORK/runs.tsv"
+  [[ $(run_state "$RUN_DIR" "$(total_steps_of "${RUN_ARGS[@]}")") == complete ]] || echo "$line" >>"$WORK/runs.tsv"
 done <"$WORK/all.tsv"
 N=$(wc -l <"$WORK/runs.tsv")
 if (( N == 0 )); then echo "all $N_ALL runs are complete: nothing to submit"; exit 0; fi
@@ -113,6 +113,7 @@ set -euo pipefail
 export PYTHON=$(printf '%q' "$PYTHON_ABS")
 export SARC_SCRIPTS_DIR=$(printf '%q' "$SCRIPTS_DIR")
 export SARC_SWEEP_STATUS_DIR=$(printf '%q' "$SWEEP_ABS/status")
+export SARC_SWEEP_RESULTS=$(printf '%q' "$RESULTS") SARC_SWEEP_LOGDIR=$(printf '%q' "$LOGDIR")
 export OMP_NUM_THREADS=\${SLURM_CPUS_PER_TASK:-$CPUS} MKL_NUM_THREADS=\${SLURM_CPUS_PER_TASK:-$CPUS}
 # run_one.sh skips, resumes or starts the run; on SIGUSR1 it checkpoints and requeues the task.
 exec bash $(printf '%q' "$SCRIPTS_LIB_DIR/run_one.sh") $(printf '%q' "$SWEEP_ABS/runs.tsv") "\$SLURM_ARRAY_TASK_ID"

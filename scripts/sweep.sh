@@ -4,6 +4,7 @@
 # the same command continues a sweep. Ends with a summary and a non-zero exit if a run failed.
 #
 #   scripts/sweep.sh --preset table1                        # the paper's Table 1: 120 runs
+#   scripts/sweep.sh --preset mechanism --results results   # 100k-step study, kept in results/
 #   scripts/sweep.sh --algos "sarc sac" --envs walker-stand --seeds "0 1" -- --total-steps 20000
 set -euo pipefail
 # shellcheck source=scripts/lib.sh
@@ -48,7 +49,7 @@ if (( DRY_RUN )); then dry_run "$LIST" "$SPS"; exit 0; fi
 
 N=$(wc -l <"$LIST")
 mkdir -p "$LOGDIR" "$WORK/status"
-export SARC_SWEEP_STATUS_DIR=$WORK/status PYTHON
+export SARC_SWEEP_STATUS_DIR=$WORK/status PYTHON SARC_SWEEP_RESULTS=$RESULTS SARC_SWEEP_LOGDIR=$LOGDIR
 THREADS=$(( $(ncores) / JOBS )); (( THREADS >= 1 )) || THREADS=1
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-$THREADS}
 export MKL_NUM_THREADS=${MKL_NUM_THREADS:-$OMP_NUM_THREADS}

@@ -36,10 +36,13 @@ def parse_args():
     a("--fake-sleep", type=float, default=0.0, help="seconds per epoch")
     if ALGO in ("sac", "sarc"):
         a("--alpha", type=float, default=0.2)
+        a("--autotune", action="store_true")
+        a("--q-push", type=float, default=0.0)
     if ALGO in ("sac", "sarc", "td3"):
         a("--policy-delay", type=int, default=2 if ALGO == "td3" else 1)
     if ALGO == "sarc":
         a("--kappa", type=float, default=2.0)
+        a("--kink-grad", type=float, default=1.0)
     return p.parse_args()
 
 

@@ -106,6 +106,80 @@ def test_kink_grad_1_gradient_adds_minus_kappa_over_b_per_prediction():
     assert stats["retro_loss"].item() == pytest.approx(logged, rel=1e-5)
 
 
+def critic_grad(module, *flags, kappa=2.0, seed=42):
+    """(gradient of the agent's critic loss w.r.t. its critics, the statistics it logs, and a fresh
+    copy of the critics with q and y for that batch: what a hand-written loss is compared on)."""
+    agent = make_agent(module, *flags)
+    ref_actor, ref_qf, ref_targ = (copy.deepcopy(m) for m in (agent.actor, agent.qf, agent.qf_targ))
+    o, a, r, o2, d = batch = random_batch(seed)
+    torch.manual_seed(7)
+    qf_loss, stats = agent.critic_loss(*batch, agent.log_alpha.detach().exp())
+    got = torch.autograd.grad(qf_loss, agent.q_params)
+    torch.manual_seed(7)
+    with torch.no_grad():
+        a2, logp = ref_actor(o2)
+        y = r + 0.99 * (1 - d) * (ref_targ(o2, a2).min(0).values - 0.2 * logp)
+    return got, stats, ref_qf, ref_qf(o, a), y
+
+
+def assert_grads_equal(got, loss, params):
+    want = torch.autograd.grad(loss, params, retain_graph=True)
+    for g, w in zip(got, want):
+        torch.testing.assert_close(g, w, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("kappa", [0, 1, 2])
+def test_sarc_gradient_is_mse_plus_pinball_at_tau(kappa):
+    """DESIGN.md section 3: at --kink-grad 1 with phi_prev = phi, SARC's critic loss has the gradient
+    of MSE + (2 kappa + 2) pinball_tau(y - q), tau = (2 kappa + 1) / (2 kappa + 2), per critic."""
+    got, _, ref_qf, q, y = critic_grad(sarc, "--kappa", str(kappa), "--kink-grad", "1", "--prev-update-every", "1")
+    tau = (2 * kappa + 1) / (2 * kappa + 2)
+    u = y - q
+    pinball = (u * (tau - (u < 0).float())).mean(1)
+    assert_grads_equal(got, (((q - y) ** 2).mean(1) + (2 * kappa + 2) * pinball).sum(), list(ref_qf.parameters()))
+
+
+@pytest.mark.parametrize("kappa", [1, 2])
+def test_sac_q_push_kappa_plus_l1_is_sarc(kappa):
+    """sac.py --q-push kappa is the push of SARC's term alone: adding (kappa+1) mean|q - y| gives
+    SARC's gradient; the push is logged and qf_loss = qf_mse + q_push."""
+    want, _, _, _, _ = critic_grad(sarc, "--kappa", str(kappa))
+    got, stats, ref_qf, q, y = critic_grad(sac, "--q-push", str(kappa))
+    push = -kappa * q.mean(1).sum()
+    assert stats["q_push"].item() == pytest.approx(push.item(), rel=1e-6)
+    assert stats["qf_loss"].item() == pytest.approx(stats["qf_mse"].item() + push.item(), rel=1e-6)
+    assert_grads_equal(got, ((q - y) ** 2).mean(1).sum() + push, list(ref_qf.parameters()))
+    l1_grad = torch.autograd.grad((kappa + 1) * (q - y).abs().mean(1).sum(), list(ref_qf.parameters()))
+    for g, l1, w in zip(got, l1_grad, want):
+        torch.testing.assert_close(g + l1, w, rtol=1e-5, atol=1e-6)
+
+
+def test_q_push_0_is_plain_sac():
+    got, stats, ref_qf, q, y = critic_grad(sac, "--q-push", "0")
+    assert set(stats) == {"qf_loss", "qf_values"}  # nothing added to the loss or the logs
+    assert_grads_equal(got, ((q - y) ** 2).mean(1).sum(), list(ref_qf.parameters()))
+    pushed, _, _, _, _ = critic_grad(sac, "--q-push", "2")
+    assert not all(torch.allclose(g, p) for g, p in zip(got, pushed))
+
+
+def test_sarc_q_push_adds_to_its_loss():
+    base, _, _, _, _ = critic_grad(sarc, "--kink-grad", "0")
+    got, stats, ref_qf, q, y = critic_grad(sarc, "--kink-grad", "0", "--q-push", "2")
+    extra = torch.autograd.grad(-2 * q.mean(1).sum(), list(ref_qf.parameters()))
+    for g, b, e in zip(got, base, extra):  # kink-grad 0 + push 2 = kink-grad 1, the same push
+        torch.testing.assert_close(g, b + e, rtol=1e-5, atol=1e-6)
+    kinked, _, _, _, _ = critic_grad(sarc, "--kink-grad", "1")
+    for g, k in zip(got, kinked):
+        torch.testing.assert_close(g, k, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "x"])
+def test_q_push_refuses_nonsense(value, capsys):
+    with pytest.raises(SystemExit) as e:
+        sac.parse_args(["--q-push", value])
+    assert e.value.code == 2 and "--q-push" in capsys.readouterr().err
+
+
 def test_prev_update_every_5_lags():
     agent = make_agent(sarc, "--prev-update-every", "5")
     snapshots = [[p.detach().clone() for p in agent.qf.parameters()]]  # the initial critic
