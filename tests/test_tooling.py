@@ -126,6 +126,66 @@ def test_preset_dry_run_expands_to_the_papers_runs(preset, fake_dir, tmp_path):
     assert not (tmp_path / "runs").exists(), "a dry run must not create anything"
 
 
+# Our studies (issue 15, DESIGN.md section 6), written out independently of presets.sh:
+# preset: (tasks, total steps, {exp name: (script, flags)}).
+STUDIES = {
+    "mechanism": (["walker-stand", "cheetah-run"], "100000",
+                  {"sac": ("sac", []), "sarc": ("sarc", []), "sarc_kink0": ("sarc", ["--kink-grad", "0"]),
+                   "sac_push2": ("sac", ["--q-push", "2"])}),
+    "autotune": (["walker-stand", "cheetah-run"], "100000",
+                 {"sac_autotune": ("sac", ["--autotune"]), "sarc_autotune": ("sarc", ["--autotune"])}),
+    "fingerspin": (["finger-spin"], "200000", {"sac": ("sac", []), "sarc": ("sarc", [])}),
+    "kappa": (["cheetah-run"], "100000", {"sarc_kappa1": ("sarc", ["--kappa", "1"]),
+                                          "sarc_kappa4": ("sarc", ["--kappa", "4"])}),
+}
+
+
+@pytest.mark.parametrize("preset", list(STUDIES))
+def test_study_presets_expand_into_their_own_folder(preset, fake_dir, tmp_path):
+    r = sh("sweep.sh", "--preset", preset, "--dry-run", "--logdir", "runs", cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 0, r.stderr
+    tasks, steps, variants = STUDIES[preset]
+    got = {}
+    for w in commands(r.stdout):
+        got[flag(w, "--env"), flag(w, "--exp-name"), int(flag(w, "--seed"))] = w
+        assert flag(w, "--total-steps") == steps and flag(w, "--logdir") == f"runs/{preset}"
+        script, flags = variants[flag(w, "--exp-name")]
+        assert Path(w[1]) == fake_dir / f"{script}.py"
+        assert all(f in w for f in flags)
+    assert set(got) == {(t, e, s) for t in tasks for e in variants for s in SEEDS}
+    # never shares a run directory with the paper's 2M-step runs of the same name
+    r = sh("sweep.sh", "--preset", f"table1 {preset}", "--dry-run", cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 0 and len(commands(r.stdout)) == 120 + len(got), r.stderr
+
+
+def test_sweep_results_keeps_finished_runs_and_skips_them(fake_dir, tmp_path):
+    """--results: a finished run's progress.csv and config.json are copied there; a run held there
+    to its last step is skipped whatever --logdir holds (a fresh machine, a new session); one held
+    there to fewer steps is not."""
+    sweep = ["--preset", "fingerspin", "--seeds", "0", "--jobs", "2", "--results", "res"]
+    args = [*sweep, "--", *FAKE_TINY]
+    r = sh("sweep.sh", *args, cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 0 and "2 runs: 2 done" in r.stdout, r.stdout + r.stderr
+    for exp in ("sac", "sarc"):
+        kept = tmp_path / "res" / "fingerspin" / f"finger-spin__{exp}__s0"
+        assert sorted(p.name for p in kept.iterdir()) == ["config.json", "progress.csv"]
+        run = tmp_path / "runs" / "fingerspin" / f"finger-spin__{exp}__s0"
+        assert (kept / "progress.csv").read_text() == (run / "progress.csv").read_text()
+    shutil.rmtree(tmp_path / "runs")  # as on a new machine: only the results are there
+    r = sh("sweep.sh", *args, cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 0 and "0 done, 2 skipped (complete)" in r.stdout, r.stdout
+    assert not (tmp_path / "runs" / "fingerspin" / "finger-spin__sac__s0" / "invocations.txt").exists()
+    r = sh("sweep.sh", *sweep, "--dry-run", "--", *FAKE_TINY, cwd=tmp_path, scripts_dir=fake_dir)
+    assert commands(r.stdout) == [] and "2 runs: 0 to run, 2 complete" in r.stderr
+    # asked for more steps than the results hold: it runs again, and its copy is replaced
+    r = sh("sweep.sh", *sweep, "--", "--total-steps", "4000", "--steps-per-epoch", "1000", cwd=tmp_path,
+           scripts_dir=fake_dir)
+    assert r.returncode == 0 and "2 done, 0 skipped" in r.stdout, r.stdout
+    kept = tmp_path / "res" / "fingerspin" / "finger-spin__sac__s0" / "progress.csv"
+    assert kept.read_text().splitlines()[-1].split(",")[1] == "4000"
+    assert not list((tmp_path / "res" / "fingerspin").glob("*.tmp.*"))
+
+
 def test_dry_run_options_and_errors(fake_dir, tmp_path):
     r = sh("sweep.sh", "--algos", "sarc sac", "--envs", "walker-stand", "--seeds", "0 1", "--dry-run",
            "--", "--total-steps", "300", "--alpha", "0.3", cwd=tmp_path, scripts_dir=fake_dir)
