@@ -10,6 +10,7 @@ import pytest
 import torch
 
 import ddpg
+import runlib
 import sac
 import sarc
 import td3
@@ -32,16 +33,16 @@ def test_evaluation_in_a_child_process_gives_the_same_rows(tmp_path, script):
 def test_a_dead_evaluation_process_is_a_clear_error():
     args = sac.parse_args(["--env", "Pendulum-v1", "--eval-episodes", "1", "--max-ep-len", "20"])
     agent = sac.Agent(3, 1, -2 * np.ones(1), 2 * np.ones(1), args, torch.device("cpu"))
-    evaluator = sac.Evaluator(args, (3, 1, -2 * np.ones(1), 2 * np.ones(1)))
+    evaluator = runlib.Evaluator(args, sac.Agent, (3, 1, -2 * np.ones(1), 2 * np.ones(1)))
     try:
         assert evaluator.submit(agent, {"epoch": 1, "step": 20}) == []  # in flight
         (row, evals), = evaluator.submit(agent, {"epoch": 2, "step": 40})
         assert row["epoch"] == 1 and set(evals) >= {"test_return", "q_error"}
         evaluator.proc.kill()
         evaluator.proc.join()
-        with pytest.raises(sac.RunError, match="the evaluation process exited") as e:
+        with pytest.raises(runlib.RunError, match="the evaluation process exited") as e:
             evaluator.flush()
-        assert e.value.code == sac.EXIT_EVAL_FAILED == 1
+        assert e.value.code == runlib.EXIT_EVAL_FAILED == 1
     finally:
         evaluator.close()
 
@@ -52,14 +53,14 @@ def test_training_threads_leave_a_core_to_the_evaluation_child(monkeypatch, modu
     unless OMP_NUM_THREADS / MKL_NUM_THREADS set the count; --threads N is N."""
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
-    monkeypatch.setattr(module, "TORCH_THREADS", 4)
-    threads = lambda *flags: module.train_threads(module.parse_args(list(flags)))  # noqa: E731
+    monkeypatch.setattr(runlib, "TORCH_THREADS", 4)
+    threads = lambda *flags: runlib.train_threads(module.parse_args(list(flags)))  # noqa: E731
     assert threads() == 3
     assert threads("--no-eval-process") == threads("--eval-episodes", "0") == 4
     assert threads("--threads", "2") == threads("--threads", "2", "--no-eval-process") == 2
-    monkeypatch.setattr(module, "TORCH_THREADS", 1)
+    monkeypatch.setattr(runlib, "TORCH_THREADS", 1)
     assert threads() == 1  # never 0
-    monkeypatch.setattr(module, "TORCH_THREADS", 4)
+    monkeypatch.setattr(runlib, "TORCH_THREADS", 4)
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         with monkeypatch.context() as m:
             m.setenv(var, "3")
@@ -99,14 +100,13 @@ def test_compiled_update_equals_eager_update(module, flag):
     assert moved > 1e-3  # the steps did change the actor
 
 
-@pytest.mark.parametrize("module", list(MODULES.values()))
-def test_epoch_line_gives_the_epochs_own_rate_and_the_eta_from_the_step_reached(monkeypatch, capsys, module):
+def test_epoch_line_gives_the_epochs_own_rate_and_the_eta_from_the_step_reached(monkeypatch, capsys):
     # Epoch 1's evaluation comes in during epoch 2: its line is printed at step 8000, 40 s in.
     clock = [1000.0]
-    monkeypatch.setattr(module.time, "time", lambda: clock[0])
+    monkeypatch.setattr(runlib.time, "time", lambda: clock[0])
     lines = []
     for total in (20_000, 2_000_000):
-        progress = module.Progress(total, 0)
+        progress = runlib.Progress(total, 0)
         for t in (4000, 8000):
             clock[0] += 20
             progress.step(t)

@@ -9,6 +9,7 @@ import time
 import pytest
 import torch
 
+import runlib
 import sac
 import sarc
 from helpers import ROOT, read_progress, run_dir, run_script, script_cmd
@@ -63,7 +64,7 @@ def test_sigterm_checkpoints_exits_75_and_resumes_exactly(tmp_path, full_run):
     time.sleep(0.5)  # stop in the middle of an epoch and of an episode
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=300)
-    assert proc.returncode == sac.EXIT_INTERRUPTED, err
+    assert proc.returncode == runlib.EXIT_INTERRUPTED, err
     assert "SIGTERM" in err and "--resume" in err and "Traceback" not in err
     stopped_at = torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)["t"]
     assert 200 <= stopped_at < 800
@@ -73,9 +74,10 @@ def test_sigterm_checkpoints_exits_75_and_resumes_exactly(tmp_path, full_run):
 
 @pytest.fixture
 def finished(tmp_path):
-    """A short completed run (a finished run keeps only checkpoint.pt)."""
+    """A short completed run kept extendable (--keep-checkpoint: it keeps only checkpoint.pt)."""
     args = ["--env", "Pendulum-v1", "--total-steps", "400", "--steps-per-epoch", "200", "--start-steps", "100",
-            "--update-after", "100", "--eval-episodes", "1", "--checkpoint-every", "200", "--batch-size", "16"]
+            "--update-after", "100", "--eval-episodes", "1", "--checkpoint-every", "200", "--batch-size", "16",
+            "--keep-checkpoint"]
     run_script("sarc.py", tmp_path, *args)
     path = run_dir(tmp_path, "Pendulum-v1", "sarc")
     assert sorted(f for f in os.listdir(path) if f.startswith("checkpoint")) == ["checkpoint.pt"]
@@ -161,9 +163,9 @@ def test_nonfinite_loss_stops_with_step_and_keeps_last_checkpoint(tmp_path, monk
     args = sarc.parse_args(["--logdir", str(tmp_path), "--env", "Pendulum-v1", "--total-steps", "600",
                             "--steps-per-epoch", "200", "--start-steps", "50", "--update-after", "50",
                             "--checkpoint-every", "100", "--eval-episodes", "0", "--batch-size", "16"])
-    with pytest.raises(sarc.RunError) as e:
+    with pytest.raises(runlib.RunError) as e:
         sarc.train(args)
-    assert e.value.code == sac.EXIT_NON_FINITE
+    assert e.value.code == runlib.EXIT_NON_FINITE
     assert "non-finite losses/qf_loss (nan) at gradient step 130" in str(e.value)
     ckpt = torch.load(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sarc"), "checkpoint.pt"), weights_only=False)
     assert ckpt["t"] == 100 and ckpt["agent"]["n_updates"] == 50  # only the block at t = 50 ran before it
@@ -184,9 +186,9 @@ def test_disk_full_while_checkpointing_keeps_previous(tmp_path, monkeypatch):
     flags = ["--logdir", str(tmp_path), "--env", "Pendulum-v1", "--total-steps", "400", "--steps-per-epoch", "200",
              "--start-steps", "50", "--update-after", "50", "--checkpoint-every", "100", "--eval-episodes", "0",
              "--batch-size", "16"]
-    with pytest.raises(sac.RunError) as e:
+    with pytest.raises(runlib.RunError) as e:
         sac.train(sac.parse_args(flags))
-    assert e.value.code == sac.EXIT_CHECKPOINT_FAILED and "No space left on device" in str(e.value)
+    assert e.value.code == runlib.EXIT_CHECKPOINT_FAILED and "No space left on device" in str(e.value)
     assert "at step 200" in str(e.value)
     path = run_dir(tmp_path, "Pendulum-v1", "sac")
     assert sorted(f for f in os.listdir(path) if f.startswith("checkpoint")) == ["checkpoint.pt"]
@@ -201,7 +203,7 @@ def test_pybullet_resume_mid_episode_equals_uninterrupted(tmp_path):
     args = ["--env", "HopperBulletEnv-v0", "--steps-per-epoch", "150", "--start-steps", "100", "--update-after", "100",
             "--eval-episodes", "1", "--batch-size", "32"]
     run_script("sac.py", tmp_path / "full", *args, "--total-steps", "600")
-    run_script("sac.py", tmp_path / "cut", *args, "--total-steps", "270")
+    run_script("sac.py", tmp_path / "cut", *args, "--total-steps", "270", "--keep-checkpoint")
     ckpt = torch.load(os.path.join(run_dir(tmp_path / "cut", "HopperBulletEnv-v0", "sac"), "checkpoint.pt"),
                       weights_only=False)
     assert ckpt["ep_len"] > 0
@@ -209,3 +211,21 @@ def test_pybullet_resume_mid_episode_equals_uninterrupted(tmp_path):
     assert "could not replay" not in p.stderr
     assert (read_progress(run_dir(tmp_path / "cut", "HopperBulletEnv-v0", "sac"))
             == read_progress(run_dir(tmp_path / "full", "HopperBulletEnv-v0", "sac")))
+
+
+def test_finished_run_removes_its_checkpoints_and_says_so_on_resume(tmp_path):
+    """Without --keep-checkpoint a finished run leaves no checkpoint (216 MiB with a full buffer);
+    --resume then says it is complete, or that it cannot be extended, and changes nothing."""
+    args = ["--env", "Pendulum-v1", "--total-steps", "400", "--steps-per-epoch", "200", "--start-steps", "100",
+            "--update-after", "100", "--eval-episodes", "1", "--checkpoint-every", "200", "--batch-size", "16"]
+    run_script("sac.py", tmp_path, *args)
+    path = run_dir(tmp_path, "Pendulum-v1", "sac")
+    assert not [f for f in os.listdir(path) if f.startswith("checkpoint")]
+    assert os.path.exists(os.path.join(path, "final_model.pt"))
+    before = {f: open(os.path.join(path, f), "rb").read() for f in ("progress.csv", "config.json", "final_model.pt")}
+    p = run_script("sac.py", tmp_path, *args, "--resume", check=False)
+    assert p.returncode == 0 and "already complete (400 steps)" in p.stdout
+    p = run_script("sac.py", tmp_path, *args, "--resume", "--total-steps", "600", check=False)
+    assert p.returncode == 2 and "cannot be extended" in p.stderr and "--keep-checkpoint" in p.stderr
+    assert "Traceback" not in p.stderr
+    assert before == {f: open(os.path.join(path, f), "rb").read() for f in before}

@@ -235,7 +235,7 @@ def test_actor_squashing_and_logprob():
 
 # --- the training loop -----------------------------------------------------------------------
 def train_in_process(module, tmp_path, *flags):
-    args = module.parse_args(["--logdir", str(tmp_path), *flags])
+    args = module.parse_args(["--logdir", str(tmp_path), "--keep-checkpoint", *flags])
     path = module.train(args)
     return path, torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)
 
@@ -306,8 +306,9 @@ def test_smoke_outputs(tmp_path, script, env_id):
     name = script[:-3]
     path = run_dir(tmp_path, env_id, name)
     assert f"epoch 2  step 400/400" in p.stdout
-    for f in ("progress.csv", "config.json", "checkpoint.pt", "final_model.pt"):
+    for f in ("progress.csv", "config.json", "final_model.pt"):
         assert os.path.exists(os.path.join(path, f)), f
+    assert not [f for f in os.listdir(path) if f.startswith("checkpoint")]  # removed at the end
     rows = read_progress(path, drop=())
     assert [r["epoch"] for r in rows] == [1, 2] and [r["step"] for r in rows] == [200, 400]
     assert list(rows[0])[:4] == ["epoch", "step", "test_return", "test_return_std"]

@@ -297,7 +297,7 @@ def tiny_run(request, tmp_path_factory, one_thread):
     def start(key):
         script, env_id, variant = key
         logdir = tmp_path_factory.mktemp(f"{script[:-3]}_{variant}")
-        p = run_script(script, logdir, "--env", env_id, *TINY)
+        p = run_script(script, logdir, "--env", env_id, *TINY, "--keep-checkpoint")
         return logdir, run_dir(logdir, env_id, script[:-3]), p
 
     def run(script, env_id, variant="a"):
@@ -367,7 +367,7 @@ def test_resume_continues_exactly(tiny_run, tmp_path):
     shares this code, counters and RNG handling)."""
     _, a, _ = tiny_run("td3.py", "Pendulum-v1")
     assert TINY[:2] == ["--total-steps", "400"]
-    run_script("td3.py", tmp_path, "--env", "Pendulum-v1", *TINY[2:], "--total-steps", "200")
+    run_script("td3.py", tmp_path, "--env", "Pendulum-v1", *TINY[2:], "--total-steps", "200", "--keep-checkpoint")
     p = run_script("td3.py", tmp_path, "--env", "Pendulum-v1", *TINY, "--resume")
     assert "resumed" in p.stdout
     assert read_progress(run_dir(tmp_path, "Pendulum-v1", "td3")) == read_progress(a)

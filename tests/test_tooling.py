@@ -334,14 +334,15 @@ REAL_TINY = ["--total-steps", "200", "--steps-per-epoch", "100", "--start-steps"
 @pytest.mark.skipif(not all((ROOT / f).exists() for f in ("sac.py", "sarc.py")), reason="sac.py / sarc.py not there yet")
 def test_real_sweep_plot_and_table(tmp_path):
     base = ["--algos", "sarc sac", "--envs", "Pendulum-v1", "--jobs", "2", "--logdir", "runs"]
-    r = sh("sweep.sh", *base, "--seeds", "0 1", "--", *REAL_TINY, cwd=tmp_path, timeout=600)
+    keep = [*REAL_TINY, "--keep-checkpoint"]  # so that a run whose final model is gone can be resumed
+    r = sh("sweep.sh", *base, "--seeds", "0 1", "--", *keep, cwd=tmp_path, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "4 runs: 4 done" in r.stdout
-    r = sh("sweep.sh", *base, "--seeds", "0 1", "--", *REAL_TINY, cwd=tmp_path)
+    r = sh("sweep.sh", *base, "--seeds", "0 1", "--", *keep, cwd=tmp_path)
     assert r.returncode == 0 and "0 done, 4 skipped (complete)" in r.stdout
     d = tmp_path / "runs" / "Pendulum-v1__sac__s1"
     (d / "final_model.pt").unlink()
-    r = sh("sweep.sh", *base, "--seeds", "0 1", "--", *REAL_TINY, cwd=tmp_path, timeout=300)
+    r = sh("sweep.sh", *base, "--seeds", "0 1", "--", *keep, cwd=tmp_path, timeout=300)
     assert r.returncode == 0 and "1 done, 3 skipped (complete)" in r.stdout, r.stdout
     log = (d / "sweep.log").read_text()
     assert "sweep (resume)" in log and log.count("--resume") == 1 and (d / "final_model.pt").exists()
