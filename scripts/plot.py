@@ -7,6 +7,11 @@ of one algorithm (alpha, 400x300) share its colour in another line style and sha
     python scripts/plot.py runs                                   # runs/test_return.{png,pdf}
     python scripts/plot.py runs --metric q_error --envs finger-spin cheetah-run walker-stand
     python scripts/plot.py runs --algos 'sarc_alpha*' 'sac_alpha*' --out alpha.png
+    python scripts/plot.py results/mechanism --reference results/reference/authors_curves.csv
+
+--reference FILE overlays the authors' released curves (dashed, the same colour as ours) for every
+exp name they have (sac, sarc, td3, ddpg), over the steps our runs cover; with --metric qf_values
+their critic 1's mean Q (mean_q1) is drawn.
 """
 import argparse
 import math
@@ -25,7 +30,8 @@ import runs as runlib  # noqa: E402
 COLORS = {"sarc": "#d62728", "sac": "#228b22", "td3": "#9932cc", "ddpg": "#1f4fd8", "sac_delayed": "#ff8c00"}
 OTHER_COLORS = ["#555555", "#8c564b", "#17becf", "#bcbd22", "#e377c2"]
 LINESTYLES = ["-", "--", ":", "-.", (0, (5, 1, 1, 1))]
-METRIC_LABELS = {"test_return": "test return", "q_error": "Q-error"}
+METRIC_LABELS = {"test_return": "test return", "q_error": "Q-error", "qf_values": "mean Q (training minibatches)",
+                 "q_s0a0": "Q(s0, a0) of test episodes"}
 
 
 def shade(rgb, k):
@@ -61,8 +67,9 @@ def steps_formatter(max_step):
     return FuncFormatter(lambda x, _: f"{x:g}")
 
 
-def plot(groups, metric, out_base, cols=3, logy=False, title=None):
-    """Draw the figure; write out_base.png and out_base.pdf; return their paths."""
+def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=None):
+    """Draw the figure; write out_base.png and out_base.pdf; return their paths. reference:
+    {(env, exp): runs} drawn dashed beside ours of the same (env, exp)."""
     envs, exps = runlib.envs_of(groups), runlib.exps_of(groups)
     style = styles(exps)
     cols = min(cols, len(envs))
@@ -86,6 +93,17 @@ def plot(groups, metric, out_base, cols=3, logy=False, title=None):
                     label=f"{runlib.exp_label(exp)} (n={len(runs)})")
             ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.18, linewidth=0)
             max_step = max(max_step, steps[-1])
+        for exp in exps:
+            ref = (reference or {}).get((env, exp))
+            if not ref or (env, exp) not in groups or metric not in ref[0].data:
+                continue
+            steps, values = runlib.align(ref, metric)
+            keep = steps <= max_step
+            mean, std = runlib.mean_std(values[:, keep])
+            colour, _ = style[exp]
+            ax.plot(steps[keep], mean, color=colour, linestyle="--", linewidth=1.2,
+                    label=f"{runlib.exp_label(exp)}, authors (n={len(ref)})")
+            ax.fill_between(steps[keep], mean - std, mean + std, color=colour, alpha=0.07, linewidth=0)
         ax.set_title(runlib.env_label(env))
         ax.xaxis.set_major_formatter(steps_formatter(max_step))
         ax.set_xlabel("environment steps")
@@ -116,6 +134,8 @@ def main(argv=None):
     p.add_argument("--cols", type=int, default=3, help="panels per row")
     p.add_argument("--logy", action="store_true", help="logarithmic y axis (useful for q_error)")
     p.add_argument("--title", help="figure title")
+    p.add_argument("--reference", metavar="FILE", help="overlay the curves of a reference file, e.g. "
+                   "results/reference/authors_curves.csv (the authors' released runs)")
     args = p.parse_args(argv)
     try:
         runs = runlib.load_runs(args.logdirs, args.envs, args.algos)
@@ -124,8 +144,9 @@ def main(argv=None):
                       f"{' matching the --envs/--algos given' if args.envs or args.algos else ''}\n")
         out = args.out or os.path.join(args.logdirs[0], args.metric)
         base, ext = os.path.splitext(out)
+        ref = runlib.group_runs(runlib.load_reference(args.reference, args.envs, args.algos)) if args.reference else None
         paths = plot(runlib.group_runs(runs), args.metric, base if ext.lower() in (".png", ".pdf") else out,
-                     args.cols, args.logy, args.title)
+                     args.cols, args.logy, args.title, ref)
     except (KeyError, FileNotFoundError) as e:
         p.exit(1, f"plot.py: {e.args[0]}\n")
     print("\n".join(paths))

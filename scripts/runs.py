@@ -106,6 +106,56 @@ def load_runs(logdirs, envs=None, exps=None):
     return runs
 
 
+# The authors' released curves (results/reference/authors_curves.csv): one row per (algo, task,
+# seed, epoch); their column names mapped to ours. mean_q1 is their critic 1's mean Q over the
+# epoch's gradient steps, our qf_values the mean over both critics.
+REFERENCE_COLUMNS = {"test_return": "test_return", "test_return_std": "test_return_std", "mean_q1": "qf_values",
+                     "loss_q": "qf_loss", "loss_retro": "retro_loss", "time_s": "time"}
+
+
+def load_reference(path, envs=None, exps=None):
+    """The runs of a reference file (columns algo, task, seed, epoch, step and metrics, as the
+    authors' curves in results/reference/) as Run objects named by algo and task, filtered by the
+    same glob patterns as load_runs."""
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"no reference file {path}")
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        missing = {"algo", "task", "seed", "step"} - set(reader.fieldnames or [])
+        if missing:
+            raise KeyError(f"{path} is not a reference file: it lacks the column(s) {', '.join(sorted(missing))}")
+        rows = {}
+        for r in reader:
+            if _matches(r["task"], envs) and _matches(r["algo"], exps):
+                rows.setdefault((r["task"], r["algo"], int(r["seed"])), []).append(r)
+
+    def num(text):
+        try:
+            return float(text)
+        except (TypeError, ValueError):
+            return float("nan")
+    runs = []
+    for (env, exp, seed), rs in sorted(rows.items()):
+        rs.sort(key=lambda r: float(r["step"]))
+        data = {"step": np.array([num(r["step"]) for r in rs])}
+        for theirs, ours in REFERENCE_COLUMNS.items():
+            if theirs in rs[0]:
+                data[ours] = np.array([num(r[theirs]) for r in rs])
+        runs.append(Run(env, exp, seed, f"{path}#{exp}/{env}/s{seed}", data))
+    return runs
+
+
+def values_at(runs, metric, step):
+    """(values, runs that have step): each run's metric at exactly that step."""
+    out, have = [], []
+    for r in runs:
+        hit = np.nonzero(r.steps == step)[0]
+        if len(hit):
+            out.append(r.column(metric)[hit[-1]])
+            have.append(r)
+    return np.array(out), have
+
+
 def group_runs(runs):
     """{(env, exp): [runs sorted by seed]}, in task then column order."""
     groups = {}

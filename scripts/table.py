@@ -4,6 +4,12 @@ seeds n) per task and algorithm, best mean per row in bold, as in the paper's Ta
     python scripts/table.py runs                      # markdown
     python scripts/table.py runs --paper --stats      # + the paper's numbers, + significance
     python scripts/table.py runs --format latex --out table1.tex
+    python scripts/table.py results/mechanism --step 40000 100000 --reference results/reference/authors_curves.csv
+
+--step S ... reports each run's value at step S instead of its last epoch (runs that lack S are
+left out), one table per step. --reference FILE adds, for every exp name the file has (the authors'
+sac, sarc, td3, ddpg), their runs at the same step beside ours, with Welch's t-test of ours
+against theirs.
 
 --paper adds, beside each of our columns that the paper reports, the paper's own number (Table 1,
 Appendix A Table 2; its bold kept). --stats adds, per task, SARC vs SAC (and each SARC variant vs
@@ -46,9 +52,16 @@ class Cell:
         return self.steps.min() != self.steps.max()
 
 
-def summarise(groups, metric):
-    """{(env, exp): Cell} of final values."""
-    return {key: Cell(*runlib.final_values(runs, metric)) for key, runs in groups.items()}
+def summarise(groups, metric, step=None):
+    """{(env, exp): Cell} of final values, or of the values at step (runs lacking it left out)."""
+    if step is None:
+        return {key: Cell(*runlib.final_values(runs, metric)) for key, runs in groups.items()}
+    cells = {}
+    for key, runs in groups.items():
+        values, have = runlib.values_at(runs, metric, step)
+        if len(have):
+            cells[key] = Cell(values, np.full(len(have), float(step)))
+    return cells
 
 
 def best(cells, lower_is_better=False):
@@ -110,7 +123,7 @@ class Latex:
         return "\n".join(lines)
 
 
-def results_table(cells, envs, exps, out, metric, paper):
+def results_table(cells, envs, exps, out, metric, paper, final=True):
     """The main table: one row per task, a column per exp name (+ the paper's where it has one)."""
     lower = metric == "q_error"
     paper_cols = [e for e in exps if paper and any(paper_results.paper_value(env, e) is not None for env in envs)]
@@ -142,10 +155,30 @@ def results_table(cells, envs, exps, out, metric, paper):
     all_steps = np.concatenate([c.steps for c in cells.values()])
     at = (f"at step {int(all_steps[0]):,}" if all_steps.min() == all_steps.max()
           else f"at each run's last epoch (steps {int(all_steps.min()):,}–{int(all_steps.max()):,})")
-    caption = (f"Final {metric} {at}: mean ± std over seeds (n seeds); best mean per row in bold"
+    caption = (f"{'Final ' if final else ''}{metric} {at}: mean ± std over seeds (n seeds); best mean per row in bold"
                + ("; paper: its Table 1 / Appendix A, bold as printed" if paper_cols else ""))
     notes = ["† these seeds ended at different steps; each seed's last epoch is used"] if uneven else []
     return out.table(caption, header, rows, notes)
+
+
+def reference_table(cells, ref_cells, envs, exps, out, metric, step):
+    """Ours beside the reference runs of the same (task, exp name), Welch's t-test between them."""
+    rows = []
+    for env in envs:
+        for e in exps:
+            if (env, e) not in cells or (env, e) not in ref_cells:
+                continue
+            ours, theirs = cells[(env, e)], ref_cells[(env, e)]
+            _, p = stats.welch(ours.values, theirs.values)
+            rows.append([out.text(runlib.env_label(env)), out.text(runlib.exp_label(e)),
+                         out.text(f"{fmt_num(ours.mean)} ± {fmt_num(ours.std)} ({ours.n})"),
+                         out.text(f"{fmt_num(theirs.mean)} ± {fmt_num(theirs.std)} ({theirs.n})"),
+                         fmt_num(ours.mean - theirs.mean), fmt_p(p)])
+    at = f"at step {step:,}" if step is not None else "at the last epoch"
+    if not rows:
+        return out.note(f"(no task and exp name {at} has runs both here and in the reference file)")
+    return out.table(f"{metric} {at}: ours against the reference runs (the authors'), mean ± std (n), "
+                     "Welch's t-test", ["Task", "Algorithm", "ours", "authors", "ours − authors", "p"], rows)
 
 
 def comparison_pairs(exps, compare):
@@ -226,6 +259,10 @@ def main(argv=None):
     p.add_argument("--metric", default="test_return", help="progress.csv column (q_error: lower is better)")
     p.add_argument("--compare", nargs=2, metavar=("A", "B"), help="exp names to test against each other (default: sarc* vs sac*)")
     p.add_argument("--bootstrap", type=int, default=stats.N_BOOT, help="bootstrap resamples")
+    p.add_argument("--step", type=int, nargs="+", metavar="S", help="report the values at these steps "
+                   "(one table each) instead of each run's last epoch")
+    p.add_argument("--reference", metavar="FILE", help="compare with the runs of a reference file, e.g. "
+                   "results/reference/authors_curves.csv (the authors' released runs), at the same steps")
     p.add_argument("--out", help="write to this file instead of stdout")
     args = p.parse_args(argv)
     out = Markdown() if args.format == "markdown" else Latex()
@@ -236,10 +273,27 @@ def main(argv=None):
         if runs:
             groups = runlib.group_runs(runs)
             envs, exps = runlib.envs_of(groups), runlib.exps_of(groups)
-            cells = summarise(groups, args.metric)
-            text = results_table(cells, envs, exps, out, args.metric, args.paper)
-            if args.stats:
-                text += "\n\n" + stats_tables(cells, envs, exps, out, args.metric, args.compare, args.bootstrap)
+            ref = (runlib.group_runs(runlib.load_reference(args.reference, args.envs, args.algos))
+                   if args.reference else None)
+            parts = []
+            for step in args.step or [None]:
+                cells = summarise(groups, args.metric, step)
+                if not cells:
+                    parts.append(out.note(f"(no run has step {step:,})"))
+                    continue
+                parts.append(results_table(cells, runlib.envs_of(cells), runlib.exps_of(cells), out, args.metric,
+                                           args.paper, final=step is None))
+                if ref is not None:
+                    # without --step: the reference at the step our runs ended at, when they all end there
+                    ends = {float(s) for c in cells.values() for s in c.steps}
+                    at = step if step is not None else (int(ends.pop()) if len(ends) == 1 else None)
+                    parts.append(reference_table(cells, summarise(ref, args.metric, at), envs, exps, out, args.metric, at)
+                                 if at is not None else out.note("(--reference: our runs end at different steps; "
+                                                                 "give --step)"))
+                if args.stats:
+                    parts.append(stats_tables(cells, runlib.envs_of(cells), runlib.exps_of(cells), out, args.metric,
+                                              args.compare, args.bootstrap))
+            text = "\n\n".join(parts)
         else:
             text = paper_only(out)
     except (KeyError, FileNotFoundError) as e:

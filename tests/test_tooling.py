@@ -14,8 +14,10 @@ import sys
 import time
 from pathlib import Path
 
+import matplotlib.axes
 import numpy as np
 import pytest
+from scipy import stats as scipy_stats
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = ROOT / "scripts"
@@ -490,6 +492,68 @@ def test_table_stats(synthetic):
     assert "DMC tasks: return / 1000" in iqm
     # SARC's 10 scores / 1000, sorted: .290 .295 | .300 .305 .310 .900 .910 .920 | .930 .945: IQM 3.645 / 6
     assert float(md_cells(md_row(iqm, "SARC"))[1]) == pytest.approx(0.6075, abs=1e-3)
+
+
+def write_reference(path):
+    """A reference file in the authors' format: walker-stand SARC, 3 seeds, steps 4000/8000/12000."""
+    lines = ["algo,task,seed,epoch,step,test_return,test_return_std,mean_q1,loss_q,loss_retro,time_s"]
+    for seed, final in zip((123, 4637, 637), REF_AT_8000):
+        for epoch, ret in enumerate([90.0 + seed % 7, final, final + 50.0], 1):
+            lines.append(f"sarc,walker-stand,{seed},{epoch},{4000 * epoch},{ret},3.0,{10.0 * epoch},0.5,1.5,{epoch}")
+    lines.append("sac,cheetah-run,123,1,4000,5.0,1.0,1.0,0.1,,1.0")
+    Path(path).write_text("\n".join(lines) + "\n")
+    return path
+
+
+REF_AT_8000 = [800.0, 850.0, 900.0]
+
+
+def test_load_reference_maps_the_authors_columns(tmp_path):
+    ref = write_reference(tmp_path / "ref.csv")
+    runs = runlib.load_reference(ref, envs=["walker-*"])
+    assert [(r.env, r.exp, r.seed) for r in runs] == [("walker-stand", "sarc", s) for s in (123, 637, 4637)]
+    r = next(r for r in runs if r.seed == 4637)
+    assert list(r.steps) == [4000, 8000, 12000] and list(r.column("test_return")) == [93.0, 850.0, 900.0]
+    assert list(r.column("qf_values")) == [10.0, 20.0, 30.0] and "retro_loss" in r.data
+    values, have = runlib.values_at(runs, "test_return", 8000)
+    assert sorted(values) == REF_AT_8000 and len(have) == 3
+    assert runlib.values_at(runs, "test_return", 6000)[0].size == 0
+    (tmp_path / "bad.csv").write_text("task,step\nx,1\n")
+    with pytest.raises(KeyError, match="lacks the column"):
+        runlib.load_reference(tmp_path / "bad.csv")
+
+
+def test_table_at_steps_against_a_reference(synthetic, tmp_path):
+    ref = write_reference(tmp_path / "ref.csv")
+    out = run_table(synthetic, "--step", "4000", "8000", "--reference", ref)
+    at4, at8 = out.split("test_return at step 8,000: mean")
+    assert "test_return at step 4,000: mean" in at4 and "Final" not in out
+    assert md_cells(md_row(at4, "Walker-Stand"))[-1] == "**100.0 ± 0.0** (5)"
+    assert md_cells(md_row(at8, "Cheetah-Run"))[1] == "**3.5 ± 2.1** (2)"  # td3: 2.0 and 5.0 at 8000, not the last epochs
+    row = md_cells(md_row(at8.split("ours against the reference")[1], "Walker-Stand"))
+    p = scipy_stats.ttest_ind(SARC_FINAL, REF_AT_8000, equal_var=False).pvalue
+    assert row == ["Walker-Stand", "SARC", "921.0 ± 17.5 (5)", "850.0 ± 50.0 (3)", "71.0", f"{p:.3f}"]
+    code, _, err = call(table.main, synthetic, "--reference", tmp_path / "none.csv")
+    assert code == 1 and "no reference file" in err
+
+
+def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, monkeypatch):
+    drawn = []
+    real = matplotlib.axes.Axes.plot
+
+    def record(self, x, y, *a, **k):
+        drawn.append((self.get_title(), k.get("label"), k.get("linestyle"), list(x), list(y)))
+        return real(self, x, y, *a, **k)
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", record)
+    code, _, err = call(plot.main, synthetic, "--envs", "walker-stand", "--reference", write_reference(tmp_path / "r.csv"),
+                        "--out", tmp_path / "f.png")
+    assert code == 0, err
+    ours = [d for d in drawn if d[1] == "SARC (n=5)"]
+    theirs = [d for d in drawn if d[1] == "SARC, authors (n=3)"]
+    assert len(ours) == 1 and ours[0][2] == "-" and len(theirs) == 1
+    assert theirs[0][2] == "--" and theirs[0][3] == [4000, 8000]  # cut at our last step
+    assert theirs[0][4][1] == pytest.approx(850.0)
+    assert not any(d[1] and "SAC, authors" in d[1] for d in drawn)  # no SAC reference for walker-stand
 
 
 # ---- plot.py ---------------------------------------------------------------------------------
