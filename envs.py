@@ -24,8 +24,8 @@ import os
 import sys
 
 # dm_control picks an OpenGL backend when it is imported; without a display the default (GLFW)
-# prints X11 warnings. Training never renders, so use EGL where it exists, else no renderer.
-# A user's own MUJOCO_GL wins.
+# prints X11 warnings. Use EGL (headless; renders videos without a display) where it exists, else
+# no renderer. A user's own MUJOCO_GL wins.
 os.environ.setdefault("MUJOCO_GL", "egl" if ctypes.util.find_library("EGL") else "disable")
 
 import gymnasium as gym  # noqa: E402
@@ -38,6 +38,14 @@ FAMILIES = ("DeepMind Control Suite 'domain-task' (e.g. walker-walk)",
 
 class UnknownEnvError(ValueError):
     """Raised for an id no family knows, or for an env this code cannot train on."""
+
+
+class RenderError(ValueError):
+    """Raised when an env is asked for frames it cannot render here."""
+
+
+# Video frames: DMC tasks from camera 0 at this size (height, width); PyBullet asked for the same.
+FRAME_SIZE = (480, 640)
 
 
 @contextlib.contextmanager
@@ -106,21 +114,32 @@ def _unknown(env_id):
                            " `python envs.py` lists every name.")
 
 
-def make_env(env_id, seed=None):
+def make_env(env_id, seed=None, render_mode=None):
     """Create `env_id` with float32 flat observations and a float32 action Box, seeded with `seed`.
 
     The env is reset once with `seed` (this also seeds its action space), so the next
-    `reset()` without a seed continues that seeded stream; `reset(seed=s)` is reproducible."""
+    `reset()` without a seed continues that seeded stream; `reset(seed=s)` is reproducible.
+    render_mode "rgb_array": `env.render()` returns the current frame, HxWx3 uint8 (DMC: camera 0,
+    FRAME_SIZE; headless through EGL). Rendering does not change what the env computes."""
+    if render_mode not in (None, "rgb_array"):
+        raise RenderError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
     if "Bullet" in env_id:
         _register_pybullet()
     if env_id in gym.registry:
         with _quiet_stdout():
-            env = gym.make(env_id)
+            env = gym.make(env_id) if render_mode is None else _make_rendering(env_id)
     elif env_id in dmc_tasks():
         from dm_control import suite
         from shimmy.dm_control_compatibility import DmControlCompatibilityV0
+        if render_mode is not None and os.environ.get("MUJOCO_GL") in ("disable", "", None):
+            raise RenderError(f"cannot render {env_id}: MuJoCo has no renderer here (MUJOCO_GL="
+                              f"{os.environ.get('MUJOCO_GL')!r}; no EGL library was found). Install libEGL "
+                              "(e.g. Debian's libegl1) or set MUJOCO_GL=osmesa")
         domain, task = env_id.split("-", 1)
-        env = gym.wrappers.FlattenObservation(DmControlCompatibilityV0(suite.load(domain, task)))
+        height, width = FRAME_SIZE
+        env = gym.wrappers.FlattenObservation(DmControlCompatibilityV0(
+            suite.load(domain, task), render_mode=render_mode,
+            render_kwargs={"height": height, "width": width, "camera_id": 0}))
     else:
         raise _unknown(env_id)
     if not isinstance(env.action_space, gym.spaces.Box):
@@ -140,6 +159,31 @@ def make_env(env_id, seed=None):
         env.reset(seed=seed)
     env.action_space.seed(seed)
     return env
+
+
+def _make_rendering(env_id):
+    """gym.make with render_mode rgb_array, refused clearly where the env has no such mode."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame (classic control) renders off-screen
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    env = gym.make(env_id)
+    modes = env.metadata.get("render_modes") or []
+    env.close()
+    if "rgb_array" not in modes:
+        raise RenderError(f"{env_id} cannot render frames (its render modes: {', '.join(modes) or 'none'})")
+    env = gym.make(env_id, render_mode="rgb_array")
+    base = env.unwrapped
+    if hasattr(base, "_render_width"):  # PyBullet: its camera's image size
+        base._render_height, base._render_width = FRAME_SIZE
+    return env
+
+
+def frames_per_second(env):
+    """The env's real-time frame rate: 1 / control timestep for DMC tasks, else its metadata's."""
+    inner = getattr(env.unwrapped, "_env", None)
+    if inner is not None and hasattr(inner, "control_timestep"):
+        return 1.0 / inner.control_timestep()
+    return float(env.metadata.get("render_fps") or 30)
 
 
 def get_rng_state(env):

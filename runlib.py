@@ -32,7 +32,12 @@ EXIT_BAD_INPUT, EXIT_NON_FINITE, EXIT_CHECKPOINT_FAILED, EXIT_INTERRUPTED, EXIT_
 # (--compile, --cudagraphs, --eval-process and --threads change how the same arithmetic runs, not what it
 # computes; --keep-checkpoint only what is left on disk at the end.)
 RESUMABLE_FLAGS = {"total_steps", "resume", "checkpoint_every", "device", "logdir", "compile", "cudagraphs",
-                   "eval_process", "threads", "keep_checkpoint"}
+                   "eval_process", "threads", "keep_checkpoint", "video_every"}
+# What checkpoints and final models hold besides tensors and plain Python values (numpy RNG states
+# and observations, the torch version string): allowed by name, so loading a file with
+# weights_only=True still cannot run code from it.
+SAFE_GLOBALS = [np._core.multiarray._reconstruct, np._core.multiarray.scalar, np.ndarray, np.dtype, torch.torch_version.TorchVersion,
+                *{type(np.dtype(t)) for t in (np.bool_, np.int32, np.int64, np.uint32, np.uint64, np.float32, np.float64)}]
 
 
 class RunError(Exception):
@@ -93,6 +98,14 @@ class Parser(argparse.ArgumentParser):
           "default, i.e. OMP_NUM_THREADS if set, else one per core less the core the evaluation child process needs)")
         a("--cudagraphs", action="store_true", help="with --device cuda: compile the losses into CUDA graphs "
           "(torch.compile mode reduce-overhead), removing the per-kernel launch cost")
+        a("--video-every", type=nonneg_int, default=0, metavar="K", help="every K-th evaluation records its first "
+          "test episode to RUN_DIR/videos/step_STEP.mp4, in the evaluation process (0: never). Rendering is "
+          f"slow on a CPU: {VIDEO_COST}")
+
+
+VIDEO_COST = ("recording a 1000-step walker-stand episode at 480x640 added 124 s (80 s of CPU) on the 2-core CI "
+              "machine beside two training runs, and training waits for that, less the epoch's own time, at "
+              "each recorded evaluation: --video-every 25 (every 100k steps) adds ~15%% to a run")
 
 
 def main(train, args, algo):
@@ -177,38 +190,46 @@ def save_checkpoint(state, run_dir):
 CHECKPOINTS = ("checkpoint.pt", "checkpoint.pt.new", "checkpoint.prev.pt")
 
 
-def load_checkpoint(run_dir, args):
-    """The latest sound checkpoint: checkpoint.pt, else checkpoint.prev.pt (saying so)."""
+def safe_load(path):
+    """torch.load that cannot run code from the file (weights_only, SAFE_GLOBALS allowed)."""
+    with torch.serialization.safe_globals(SAFE_GLOBALS):
+        return torch.load(path, map_location="cpu", weights_only=True)
+
+
+def latest_checkpoint(run_dir):
+    """(state, file name, problems): the latest sound checkpoint of run_dir, or None, and what was
+    wrong with the newer ones."""
     problems = []
     for name in CHECKPOINTS:
         path = os.path.join(run_dir, name)
         if not os.path.exists(path):
             continue
         try:
-            state = torch.load(path, map_location="cpu", weights_only=False)
+            state = safe_load(path)
             if not isinstance(state, dict) or "t" not in state:
                 raise ValueError("not a checkpoint of these scripts")
         except Exception as e:
             problems.append(f"{name} is unreadable ({type(e).__name__})")
             continue
+        return state, name, problems
+    return None, None, problems
+
+
+def load_checkpoint(run_dir, args):
+    """The latest sound checkpoint: checkpoint.pt, else checkpoint.prev.pt (saying so)."""
+    state, name, problems = latest_checkpoint(run_dir)
+    if state is not None:
         if problems:
             print(f"warning: {'; '.join(problems)}; resuming from {name} (step {state['t']})", file=sys.stderr)
         return state
     final = os.path.join(run_dir, "final_model.pt")
     if not problems and os.path.exists(final):  # finished, and its checkpoint removed at the end
-        done = load_model(final)["config"]["args"]["total_steps"]
+        done = safe_load(final)["config"]["args"]["total_steps"]
         if args.total_steps <= done:
             raise RunError(f"{run_dir} is already complete ({done} steps)", 0)
         raise RunError(f"--resume: {run_dir} finished at {done} steps and removed its checkpoint, so it cannot be "
                        "extended (a run started with --keep-checkpoint can be)")
     raise RunError(f"--resume: no usable checkpoint in {run_dir}" + (f" ({'; '.join(problems)})" if problems else ""))
-
-
-def load_model(path):
-    """final_model.pt's contents (state dicts and the config), loaded so that it cannot run code
-    (weights_only; the torch version string of older files allowed by name)."""
-    with torch.serialization.safe_globals([torch.torch_version.TorchVersion]):
-        return torch.load(path, map_location="cpu", weights_only=True)
 
 
 def check_compatible(state, args, algo):
@@ -347,13 +368,30 @@ class Progress:
 # ---------------------------------------------------------------------------------------------
 # Evaluation: test episodes, in this process or a child
 # ---------------------------------------------------------------------------------------------
-def evaluate(agent, test_env, args):
+def write_video(path, frames, fps):
+    """frames (HxWx3 uint8) as an H.264 MP4 (imageio's ffmpeg plugin), written beside and renamed."""
+    import imageio.v2 as imageio
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = path + ".tmp.mp4"
+    try:
+        # macro_block_size 1: any frame size, no resizing; quality 8: crisp edges on flat colours
+        imageio.mimwrite(tmp, frames, fps=fps, macro_block_size=1, quality=8)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def evaluate(agent, test_env, args, video=None):
     """Deterministic test episodes; online Q-error (paper section 6.3): Q(s0, a0) of the first
-    deterministic action against the discounted Monte-Carlo return of that episode."""
+    deterministic action against the discounted Monte-Carlo return of that episode. video: a
+    path to write the first episode to (one frame per step); a failure to write it is a warning."""
     rets, q0s, mcs = [], [], []
-    for _ in range(args.eval_episodes):
+    for i in range(args.eval_episodes):
         o, _ = test_env.reset()
         ep_ret, mc, discount, done, ep_len = 0.0, 0.0, 1.0, False, 0
+        frames = [] if video and i == 0 else None
         while not done:
             a = agent.act(o, deterministic=True)
             if ep_len == 0:
@@ -361,6 +399,14 @@ def evaluate(agent, test_env, args):
             o, r, term, trunc, _ = test_env.step(a)
             ep_ret, mc, discount, ep_len = ep_ret + r, mc + discount * r, discount * args.gamma, ep_len + 1
             done = term or trunc or ep_len == args.max_ep_len
+            if frames is not None:
+                frames.append(test_env.render())
+        if frames is not None:
+            try:
+                write_video(video, frames, envs.frames_per_second(test_env))
+            except OSError as e:
+                print(f"warning: could not write the video {video} ({e.strerror or e}); training goes on",
+                      file=sys.stderr)
         rets.append(ep_ret)
         mcs.append(mc)
     if not rets:
@@ -371,8 +417,9 @@ def evaluate(agent, test_env, args):
 
 
 def make_test_env(args, rng_state=None):
-    """The test env: its own seed (seed + 10000); rng_state continues one from a checkpoint."""
-    test_env = envs.make_env(args.env, args.seed + 10_000)
+    """The test env: its own seed (seed + 10000); rng_state continues one from a checkpoint. With
+    --video-every it renders frames (which changes nothing it computes)."""
+    test_env = envs.make_env(args.env, args.seed + 10_000, render_mode="rgb_array" if args.video_every else None)
     if rng_state is not None:
         envs.set_rng_state(test_env, rng_state)
     return test_env
@@ -391,9 +438,10 @@ def eval_worker(conn, agent_cls, args, dims, test_env_rng):
     try:
         conn.send(envs.get_rng_state(test_env))
         while (snapshot := conn.recv()) is not None:
-            for name, state in snapshot.items():
+            nets, video = snapshot
+            for name, state in nets.items():
                 getattr(agent, name).load_state_dict({k: torch.from_numpy(v) for k, v in state.items()})
-            conn.send((evaluate(agent, test_env, args), envs.get_rng_state(test_env)))
+            conn.send((evaluate(agent, test_env, args, video), envs.get_rng_state(test_env)))
     except (EOFError, OSError):  # the trainer is gone (killed): nothing left to report to
         pass
 
@@ -432,14 +480,21 @@ class Evaluator:
                            "the last checkpoint stays on disk (--no-eval-process evaluates in this process)",
                            EXIT_EVAL_FAILED)
 
+    def video_path(self, row):
+        """RUN_DIR/videos/step_STEP.mp4 on every --video-every-th evaluation, else None."""
+        k = self.args.video_every
+        if k and row["epoch"] % k == 0:
+            return os.path.join(run_dir_of(self.args), "videos", f"step_{row['step']}.mp4")
+        return None
+
     def submit(self, agent, row):
         if self.proc is None:
-            evals = evaluate(agent, self.test_env, self.args)
+            evals = evaluate(agent, self.test_env, self.args, self.video_path(row))
             self.test_env_rng = envs.get_rng_state(self.test_env)
             return [(row, evals)]
         done = self.flush()
-        self._talk({name: {k: v.detach().cpu().numpy() for k, v in getattr(agent, name).state_dict().items()}
-                    for name in ("actor", "qf")})
+        self._talk(({name: {k: v.detach().cpu().numpy() for k, v in getattr(agent, name).state_dict().items()}
+                     for name in ("actor", "qf")}, self.video_path(row)))
         self.pending = row
         return done
 

@@ -66,7 +66,7 @@ def test_sigterm_checkpoints_exits_75_and_resumes_exactly(tmp_path, full_run):
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == runlib.EXIT_INTERRUPTED, err
     assert "SIGTERM" in err and "--resume" in err and "Traceback" not in err
-    stopped_at = torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)["t"]
+    stopped_at = runlib.safe_load(os.path.join(path, "checkpoint.pt"))["t"]
     assert 200 <= stopped_at < 800
     run_script("sarc.py", tmp_path, *ARGS, "--resume")
     assert read_progress(path) == full_run
@@ -94,7 +94,7 @@ def test_truncated_checkpoint_falls_back_to_previous(finished):
     assert "checkpoint.pt is unreadable" in p.stderr and "checkpoint.prev.pt (step 400)" in p.stderr
     assert "resumed" in p.stdout
     assert [r["step"] for r in read_progress(path)] == [200, 400, 600]
-    assert torch.load(ckpt, weights_only=False)["t"] == 600
+    assert runlib.safe_load(ckpt)["t"] == 600
 
 
 def test_all_checkpoints_corrupt_is_refused(finished):
@@ -167,7 +167,7 @@ def test_nonfinite_loss_stops_with_step_and_keeps_last_checkpoint(tmp_path, monk
         sarc.train(args)
     assert e.value.code == runlib.EXIT_NON_FINITE
     assert "non-finite losses/qf_loss (nan) at gradient step 130" in str(e.value)
-    ckpt = torch.load(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sarc"), "checkpoint.pt"), weights_only=False)
+    ckpt = runlib.safe_load(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sarc"), "checkpoint.pt"))
     assert ckpt["t"] == 100 and ckpt["agent"]["n_updates"] == 50  # only the block at t = 50 ran before it
     assert all(torch.isfinite(p).all() for p in ckpt["agent"]["qf"].values())
 
@@ -192,7 +192,7 @@ def test_disk_full_while_checkpointing_keeps_previous(tmp_path, monkeypatch):
     assert "at step 200" in str(e.value)
     path = run_dir(tmp_path, "Pendulum-v1", "sac")
     assert sorted(f for f in os.listdir(path) if f.startswith("checkpoint")) == ["checkpoint.pt"]
-    assert torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)["t"] == 100
+    assert runlib.safe_load(os.path.join(path, "checkpoint.pt"))["t"] == 100
     monkeypatch.setattr(torch, "save", real_save)  # space freed: the run continues from step 100
     sac.train(sac.parse_args([*flags, "--resume"]))
     assert [r["step"] for r in read_progress(path)] == [200, 400]
@@ -204,8 +204,7 @@ def test_pybullet_resume_mid_episode_equals_uninterrupted(tmp_path):
             "--eval-episodes", "1", "--batch-size", "32"]
     run_script("sac.py", tmp_path / "full", *args, "--total-steps", "600")
     run_script("sac.py", tmp_path / "cut", *args, "--total-steps", "270", "--keep-checkpoint")
-    ckpt = torch.load(os.path.join(run_dir(tmp_path / "cut", "HopperBulletEnv-v0", "sac"), "checkpoint.pt"),
-                      weights_only=False)
+    ckpt = runlib.safe_load(os.path.join(run_dir(tmp_path / "cut", "HopperBulletEnv-v0", "sac"), "checkpoint.pt"))
     assert ckpt["ep_len"] > 0
     p = run_script("sac.py", tmp_path / "cut", *args, "--total-steps", "600", "--resume")
     assert "could not replay" not in p.stderr

@@ -8,6 +8,7 @@ import pytest
 import torch
 import torch.nn as nn
 
+import runlib
 import sac
 import sarc
 import helpers
@@ -237,7 +238,7 @@ def test_actor_squashing_and_logprob():
 def train_in_process(module, tmp_path, *flags):
     args = module.parse_args(["--logdir", str(tmp_path), "--keep-checkpoint", *flags])
     path = module.train(args)
-    return path, torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)
+    return path, runlib.safe_load(os.path.join(path, "checkpoint.pt"))
 
 
 @pytest.mark.parametrize("total,after,every", [(730, 100, 50), (400, 0, 25), (1000, 1000, 50)])
@@ -305,7 +306,7 @@ def test_smoke_outputs(tmp_path, script, env_id):
     p = run_script(script, tmp_path, "--env", env_id, *TINY)
     name = script[:-3]
     path = run_dir(tmp_path, env_id, name)
-    assert f"epoch 2  step 400/400" in p.stdout
+    assert "epoch 2  step 400/400" in p.stdout
     for f in ("progress.csv", "config.json", "final_model.pt"):
         assert os.path.exists(os.path.join(path, f)), f
     assert not [f for f in os.listdir(path) if f.startswith("checkpoint")]  # removed at the end
@@ -321,7 +322,7 @@ def test_smoke_outputs(tmp_path, script, env_id):
     config = __import__("json").load(open(os.path.join(path, "config.json")))
     assert config["algo"] == name and config["args"]["env"] == env_id and "torch" in config["versions"]
     assert config["torch_threads"] == 1  # OMP_NUM_THREADS=1 (conftest) sets the count
-    model = torch.load(os.path.join(path, "final_model.pt"), weights_only=False)
+    model = runlib.safe_load(os.path.join(path, "final_model.pt"))
     assert {"actor", "qf", "config"} <= set(model)
 
 

@@ -13,6 +13,7 @@ import torch
 import torch.nn as nn
 
 import ddpg
+import runlib
 import td3
 import helpers
 from helpers import TINY, read_progress, run_dir, run_script, tensorboard_scalars
@@ -342,9 +343,9 @@ def test_smoke_outputs(tiny_run, script, env_id):
         config = json.load(f)
     assert config["algo"] == name and config["args"]["env"] == env_id and "torch" in config["versions"]
     assert config["torch_threads"] == 1  # OMP_NUM_THREADS=1 (conftest) sets the count
-    model = torch.load(os.path.join(path, "final_model.pt"), weights_only=False)
+    model = runlib.safe_load(os.path.join(path, "final_model.pt"))
     assert {"actor", "qf", "config"} <= set(model)
-    ckpt = torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)
+    ckpt = runlib.safe_load(os.path.join(path, "checkpoint.pt"))
     # SpinningUp's schedule: blocks of 50 gradient steps at t = 100, 150, ..., 350
     n_actor = 150 if name == "td3" else 300
     agent = ckpt["agent"]
