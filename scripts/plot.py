@@ -25,7 +25,7 @@ import matplotlib.colors as mcolors  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
-import runs as runlib  # noqa: E402
+import runs as rundirs  # noqa: E402
 
 COLORS = {"sarc": "#d62728", "sac": "#228b22", "td3": "#9932cc", "ddpg": "#1f4fd8", "sac_delayed": "#ff8c00"}
 OTHER_COLORS = ["#555555", "#8c564b", "#17becf", "#bcbd22", "#e377c2"]
@@ -45,15 +45,15 @@ def shade(rgb, k):
 def styles(exps):
     """{exp: (colour, linestyle)}: the family's colour; each variant suffix (shared across
     families, so alpha0.1 looks alike for SARC and SAC) gets its own line style and shade."""
-    variants = sorted({runlib.variant(e) for e in exps if runlib.family(e) and runlib.variant(e)})
-    others = sorted(e for e in exps if runlib.family(e) is None)
+    variants = sorted({rundirs.variant(e) for e in exps if rundirs.family(e) and rundirs.variant(e)})
+    others = sorted(e for e in exps if rundirs.family(e) is None)
     out = {}
     for e in exps:
-        fam = runlib.family(e)
+        fam = rundirs.family(e)
         if fam is None:
             out[e] = (OTHER_COLORS[others.index(e) % len(OTHER_COLORS)], "-")
             continue
-        var = runlib.variant(e)
+        var = rundirs.variant(e)
         k = variants.index(var) + 1 if var else 0
         out[e] = (shade(mcolors.to_rgb(COLORS[fam]), k), LINESTYLES[k % len(LINESTYLES)])
     return out
@@ -70,7 +70,7 @@ def steps_formatter(max_step):
 def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=None):
     """Draw the figure; write out_base.png and out_base.pdf; return their paths. reference:
     {(env, exp): runs} drawn dashed beside ours of the same (env, exp)."""
-    envs, exps = runlib.envs_of(groups), runlib.exps_of(groups)
+    envs, exps = rundirs.envs_of(groups), rundirs.exps_of(groups)
     style = styles(exps)
     cols = min(cols, len(envs))
     rows = math.ceil(len(envs) / cols)
@@ -83,28 +83,28 @@ def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=Non
             runs = groups.get((env, exp))
             if not runs:
                 continue
-            steps, values = runlib.align(runs, metric)
+            steps, values = rundirs.align(runs, metric)
             if len(steps) == 0:
                 print(f"warning: {env} {exp}: the seeds share no step, not drawn", file=sys.stderr)
                 continue
-            mean, std = runlib.mean_std(values)
+            mean, std = rundirs.mean_std(values)
             colour, ls = style[exp]
             ax.plot(steps, mean, color=colour, linestyle=ls, linewidth=1.6,
-                    label=f"{runlib.exp_label(exp)} (n={len(runs)})")
+                    label=f"{rundirs.exp_label(exp)} (n={len(runs)})")
             ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.18, linewidth=0)
             max_step = max(max_step, steps[-1])
         for exp in exps:
             ref = (reference or {}).get((env, exp))
             if not ref or (env, exp) not in groups or metric not in ref[0].data:
                 continue
-            steps, values = runlib.align(ref, metric)
+            steps, values = rundirs.align(ref, metric)
             keep = steps <= max_step
-            mean, std = runlib.mean_std(values[:, keep])
+            mean, std = rundirs.mean_std(values[:, keep])
             colour, _ = style[exp]
             ax.plot(steps[keep], mean, color=colour, linestyle="--", linewidth=1.2,
-                    label=f"{runlib.exp_label(exp)}, authors (n={len(ref)})")
+                    label=f"{rundirs.exp_label(exp)}, authors (n={len(ref)})")
             ax.fill_between(steps[keep], mean - std, mean + std, color=colour, alpha=0.07, linewidth=0)
-        ax.set_title(runlib.env_label(env))
+        ax.set_title(rundirs.env_label(env))
         ax.xaxis.set_major_formatter(steps_formatter(max_step))
         ax.set_xlabel("environment steps")
         ax.set_ylabel(METRIC_LABELS.get(metric, metric))
@@ -138,14 +138,14 @@ def main(argv=None):
                    "results/reference/authors_curves.csv (the authors' released runs)")
     args = p.parse_args(argv)
     try:
-        runs = runlib.load_runs(args.logdirs, args.envs, args.algos)
+        runs = rundirs.load_runs(args.logdirs, args.envs, args.algos)
         if not runs:
             p.exit(1, f"plot.py: no runs with a progress.csv under {' '.join(args.logdirs)}"
                       f"{' matching the --envs/--algos given' if args.envs or args.algos else ''}\n")
         out = args.out or os.path.join(args.logdirs[0], args.metric)
         base, ext = os.path.splitext(out)
-        ref = runlib.group_runs(runlib.load_reference(args.reference, args.envs, args.algos)) if args.reference else None
-        paths = plot(runlib.group_runs(runs), args.metric, base if ext.lower() in (".png", ".pdf") else out,
+        ref = rundirs.group_runs(rundirs.load_reference(args.reference, args.envs, args.algos)) if args.reference else None
+        paths = plot(rundirs.group_runs(runs), args.metric, base if ext.lower() in (".png", ".pdf") else out,
                      args.cols, args.logy, args.title, ref)
     except (KeyError, FileNotFoundError) as e:
         p.exit(1, f"plot.py: {e.args[0]}\n")

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import paper_results
-import runs as runlib
+import runs as rundirs
 import stats
 
 
@@ -41,11 +41,11 @@ class Cell:
 
     @property
     def mean(self):
-        return runlib.mean_std(self.values)[0]
+        return rundirs.mean_std(self.values)[0]
 
     @property
     def std(self):
-        return runlib.mean_std(self.values)[1]
+        return rundirs.mean_std(self.values)[1]
 
     @property
     def uneven(self):
@@ -55,10 +55,10 @@ class Cell:
 def summarise(groups, metric, step=None):
     """{(env, exp): Cell} of final values, or of the values at step (runs lacking it left out)."""
     if step is None:
-        return {key: Cell(*runlib.final_values(runs, metric)) for key, runs in groups.items()}
+        return {key: Cell(*rundirs.final_values(runs, metric)) for key, runs in groups.items()}
     cells = {}
     for key, runs in groups.items():
-        values, have = runlib.values_at(runs, metric, step)
+        values, have = rundirs.values_at(runs, metric, step)
         if len(have):
             cells[key] = Cell(values, np.full(len(have), float(step)))
     return cells
@@ -129,14 +129,14 @@ def results_table(cells, envs, exps, out, metric, paper, final=True):
     paper_cols = [e for e in exps if paper and any(paper_results.paper_value(env, e) is not None for env in envs)]
     header = ["Task"]
     for e in exps:
-        header.append(runlib.exp_label(e))
+        header.append(rundirs.exp_label(e))
         if e in paper_cols:
-            header.append(runlib.exp_label(e) + " (paper)")
+            header.append(rundirs.exp_label(e) + " (paper)")
     rows, uneven = [], False
     for env in envs:
         row_cells = {e: cells[(env, e)] for e in exps if (env, e) in cells}
         winners = best(row_cells, lower)
-        row = [out.text(runlib.env_label(env))]
+        row = [out.text(rundirs.env_label(env))]
         for e in exps:
             c = row_cells.get(e)
             if c is None:
@@ -170,7 +170,7 @@ def reference_table(cells, ref_cells, envs, exps, out, metric, step):
                 continue
             ours, theirs = cells[(env, e)], ref_cells[(env, e)]
             _, p = stats.welch(ours.values, theirs.values)
-            rows.append([out.text(runlib.env_label(env)), out.text(runlib.exp_label(e)),
+            rows.append([out.text(rundirs.env_label(env)), out.text(rundirs.exp_label(e)),
                          out.text(f"{fmt_num(ours.mean)} ± {fmt_num(ours.std)} ({ours.n})"),
                          out.text(f"{fmt_num(theirs.mean)} ± {fmt_num(theirs.std)} ({theirs.n})"),
                          fmt_num(ours.mean - theirs.mean), fmt_p(p)])
@@ -186,7 +186,7 @@ def comparison_pairs(exps, compare):
     if compare:
         return [tuple(compare)]
     return [(e, "sac" + e[len("sarc"):]) for e in exps
-            if runlib.family(e) == "sarc" and "sac" + e[len("sarc"):] in exps]
+            if rundirs.family(e) == "sarc" and "sac" + e[len("sarc"):] in exps]
 
 
 def stats_tables(cells, envs, exps, out, metric, compare, n_boot):
@@ -199,9 +199,9 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot):
             ca, cb = cells[(env, a)], cells[(env, b)]
             t, p = stats.welch(ca.values, cb.values)
             lo, hi = stats.bootstrap_diff_ci(ca.values, cb.values, n_boot)
-            rows.append([out.text(runlib.env_label(env)), fmt_num(ca.mean - cb.mean),
+            rows.append([out.text(rundirs.env_label(env)), fmt_num(ca.mean - cb.mean),
                          out.text(f"[{fmt_num(lo)}, {fmt_num(hi)}]"), fmt_num(t, 2), fmt_p(p), f"{ca.n} / {cb.n}"])
-        la, lb = runlib.exp_label(a), runlib.exp_label(b)
+        la, lb = rundirs.exp_label(a), rundirs.exp_label(b)
         if not rows:
             parts.append(out.note(f"(no task has runs of both {la} and {lb} to compare)"))
         else:
@@ -213,7 +213,7 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot):
     rows, rule = [], []
     lohi = {}
     for env in envs:
-        if runlib.is_dmc(env):
+        if rundirs.is_dmc(env):
             lohi[env] = (0.0, 1000.0)
         else:
             allv = np.concatenate([cells[(env, e)].values for e in exps if (env, e) in cells])
@@ -221,11 +221,11 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot):
     for e in exps:
         per_task = [stats.normalise(cells[(env, e)].values, *lohi[env]) for env in envs if (env, e) in cells]
         point, lo, hi = stats.iqm_ci(per_task, n_boot)
-        rows.append([out.text(runlib.exp_label(e)), fmt_num(point, 3), out.text(f"[{fmt_num(lo, 3)}, {fmt_num(hi, 3)}]"),
+        rows.append([out.text(rundirs.exp_label(e)), fmt_num(point, 3), out.text(f"[{fmt_num(lo, 3)}, {fmt_num(hi, 3)}]"),
                      str(len(per_task)), str(sum(len(s) for s in per_task))])
-    if any(runlib.is_dmc(env) for env in envs):
+    if any(rundirs.is_dmc(env) for env in envs):
         rule.append("DMC tasks: return / 1000")
-    if any(not runlib.is_dmc(env) for env in envs):
+    if any(not rundirs.is_dmc(env) for env in envs):
         rule.append("other tasks: min–max over all runs of the task in this table")
     parts.append(out.table(
         f"Interquartile mean of normalised final {metric} across tasks and seeds "
@@ -238,12 +238,12 @@ def paper_only(out):
     """The paper's tables alone (when there are no runs yet)."""
     parts = []
     for name, table in (("Table 1 (DMC)", paper_results.TABLE1), ("Appendix A, Table 2 (PyBullet)", paper_results.APPENDIX_A)):
-        exps = sorted({e for v in table.values() for e in v}, key=runlib.exp_key)
-        rows = [[out.text(runlib.env_label(env))] +
+        exps = sorted({e for v in table.values() for e in v}, key=rundirs.exp_key)
+        rows = [[out.text(rundirs.env_label(env))] +
                 [out.bold(fmt_num(v[e], 2)) if e in paper_results.BOLD[env] else fmt_num(v[e], 2) for e in exps]
                 for env, v in table.items()]
         parts.append(out.table(f"The paper's {name}: average test return after 2M steps, 5 seeds",
-                               ["Task"] + [runlib.exp_label(e) for e in exps], rows))
+                               ["Task"] + [rundirs.exp_label(e) for e in exps], rows))
     return "\n\n".join(parts)
 
 
@@ -267,13 +267,13 @@ def main(argv=None):
     args = p.parse_args(argv)
     out = Markdown() if args.format == "markdown" else Latex()
     try:
-        runs = runlib.load_runs(args.logdirs, args.envs, args.algos)
+        runs = rundirs.load_runs(args.logdirs, args.envs, args.algos)
         if not runs and not args.paper:
             p.exit(1, f"table.py: no runs with a progress.csv under {' '.join(args.logdirs)}\n")
         if runs:
-            groups = runlib.group_runs(runs)
-            envs, exps = runlib.envs_of(groups), runlib.exps_of(groups)
-            ref = (runlib.group_runs(runlib.load_reference(args.reference, args.envs, args.algos))
+            groups = rundirs.group_runs(runs)
+            envs, exps = rundirs.envs_of(groups), rundirs.exps_of(groups)
+            ref = (rundirs.group_runs(rundirs.load_reference(args.reference, args.envs, args.algos))
                    if args.reference else None)
             parts = []
             for step in args.step or [None]:
@@ -281,7 +281,7 @@ def main(argv=None):
                 if not cells:
                     parts.append(out.note(f"(no run has step {step:,})"))
                     continue
-                parts.append(results_table(cells, runlib.envs_of(cells), runlib.exps_of(cells), out, args.metric,
+                parts.append(results_table(cells, rundirs.envs_of(cells), rundirs.exps_of(cells), out, args.metric,
                                            args.paper, final=step is None))
                 if ref is not None:
                     # without --step: the reference at the step our runs ended at, when they all end there
@@ -291,7 +291,7 @@ def main(argv=None):
                                  if at is not None else out.note("(--reference: our runs end at different steps; "
                                                                  "give --step)"))
                 if args.stats:
-                    parts.append(stats_tables(cells, runlib.envs_of(cells), runlib.exps_of(cells), out, args.metric,
+                    parts.append(stats_tables(cells, rundirs.envs_of(cells), rundirs.exps_of(cells), out, args.metric,
                                               args.compare, args.bootstrap))
             text = "\n\n".join(parts)
         else:

@@ -24,7 +24,7 @@ SCRIPTS = ROOT / "scripts"
 sys.path.insert(0, str(SCRIPTS))
 
 import plot  # noqa: E402
-import runs as runlib  # noqa: E402
+import runs as rundirs  # noqa: E402
 import stats  # noqa: E402
 import table  # noqa: E402
 
@@ -371,29 +371,29 @@ def test_find_load_group_align(tmp_path):
     stale.rename(stale.parent / (stale.name + ".stale-20260101-000000"))
     write_run(tmp_path / "a" / ".sweep-locks", "walker-stand", "sarc", 3, [9])
     (tmp_path / "a" / "walker-stand__td3__s0").mkdir()  # no progress.csv yet
-    runs = runlib.load_runs([tmp_path / "a", tmp_path / "b"])
+    runs = rundirs.load_runs([tmp_path / "a", tmp_path / "b"])
     assert sorted((r.env, r.exp, r.seed) for r in runs) == [
         ("walker-stand", "sac_delayed", 0), ("walker-stand", "sarc", 0), ("walker-stand", "sarc", 1)]
-    groups = runlib.group_runs(runs)
+    groups = rundirs.group_runs(runs)
     assert list(groups) == [("walker-stand", "sac_delayed"), ("walker-stand", "sarc")]
-    steps, values = runlib.align(groups["walker-stand", "sarc"], "test_return")
+    steps, values = rundirs.align(groups["walker-stand", "sarc"], "test_return")
     assert steps.tolist() == [4000, 8000] and values.tolist() == [[1, 2], [10, 20]]  # cut to the common steps
-    mean, std = runlib.mean_std(values)
+    mean, std = rundirs.mean_std(values)
     assert mean.tolist() == [5.5, 11.0] and np.allclose(std, [np.std([1, 10], ddof=1), np.std([2, 20], ddof=1)])
-    assert runlib.load_runs([tmp_path], exps=["sac*"])[0].exp == "sac_delayed"
+    assert rundirs.load_runs([tmp_path], exps=["sac*"])[0].exp == "sac_delayed"
     with pytest.raises(KeyError, match="no column 'nope'"):
-        runlib.align(groups["walker-stand", "sarc"], "nope")
+        rundirs.align(groups["walker-stand", "sarc"], "nope")
 
 
 def test_names_and_orders():
-    assert [runlib.family(e) for e in ("sarc", "sarc_alpha0.1", "sac_delayed", "sac_400x300", "td3", "ddpg", "ppo")] == [
+    assert [rundirs.family(e) for e in ("sarc", "sarc_alpha0.1", "sac_delayed", "sac_400x300", "td3", "ddpg", "ppo")] == [
         "sarc", "sarc", "sac_delayed", "sac", "td3", "ddpg", None]
-    assert [runlib.exp_label(e) for e in ("sarc", "sac_delayed", "sarc_alpha0.4", "sac_400x300", "mine")] == [
+    assert [rundirs.exp_label(e) for e in ("sarc", "sac_delayed", "sarc_alpha0.4", "sac_400x300", "mine")] == [
         "SARC", "delayed SAC", "SARC α=0.4", "SAC 400×300", "mine"]
-    assert runlib.env_label("ball_in_cup-catch") == "Ball_in_cup-Catch" and runlib.env_label("Pendulum-v1") == "Pendulum-v1"
-    assert sorted(["sarc", "sac", "ddpg", "td3", "sac_delayed"], key=runlib.exp_key) == [
+    assert rundirs.env_label("ball_in_cup-catch") == "Ball_in_cup-Catch" and rundirs.env_label("Pendulum-v1") == "Pendulum-v1"
+    assert sorted(["sarc", "sac", "ddpg", "td3", "sac_delayed"], key=rundirs.exp_key) == [
         "td3", "ddpg", "sac", "sac_delayed", "sarc"]
-    assert sorted(["Pendulum-v1", "AntBulletEnv-v0", "cheetah-run", "walker-stand"], key=runlib.env_key) == [
+    assert sorted(["Pendulum-v1", "AntBulletEnv-v0", "cheetah-run", "walker-stand"], key=rundirs.env_key) == [
         "walker-stand", "cheetah-run", "AntBulletEnv-v0", "Pendulum-v1"]
 
 
@@ -510,17 +510,17 @@ REF_AT_8000 = [800.0, 850.0, 900.0]
 
 def test_load_reference_maps_the_authors_columns(tmp_path):
     ref = write_reference(tmp_path / "ref.csv")
-    runs = runlib.load_reference(ref, envs=["walker-*"])
+    runs = rundirs.load_reference(ref, envs=["walker-*"])
     assert [(r.env, r.exp, r.seed) for r in runs] == [("walker-stand", "sarc", s) for s in (123, 637, 4637)]
     r = next(r for r in runs if r.seed == 4637)
     assert list(r.steps) == [4000, 8000, 12000] and list(r.column("test_return")) == [93.0, 850.0, 900.0]
     assert list(r.column("qf_values")) == [10.0, 20.0, 30.0] and "retro_loss" in r.data
-    values, have = runlib.values_at(runs, "test_return", 8000)
+    values, have = rundirs.values_at(runs, "test_return", 8000)
     assert sorted(values) == REF_AT_8000 and len(have) == 3
-    assert runlib.values_at(runs, "test_return", 6000)[0].size == 0
+    assert rundirs.values_at(runs, "test_return", 6000)[0].size == 0
     (tmp_path / "bad.csv").write_text("task,step\nx,1\n")
     with pytest.raises(KeyError, match="lacks the column"):
-        runlib.load_reference(tmp_path / "bad.csv")
+        rundirs.load_reference(tmp_path / "bad.csv")
 
 
 def test_table_at_steps_against_a_reference(synthetic, tmp_path):
