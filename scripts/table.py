@@ -161,24 +161,40 @@ def results_table(cells, envs, exps, out, metric, paper, final=True):
     return out.table(caption, header, rows, notes)
 
 
-def reference_table(cells, ref_cells, envs, exps, out, metric, step):
-    """Ours beside the reference runs of the same (task, exp name), Welch's t-test between them."""
+def reference_table(cells, ref_cells, envs, exps, out, metric, step, against=None):
+    """Ours beside the reference runs, Welch's t-test between them: each exp name against the
+    reference runs of the same name, or with against, every exp name against each of those."""
+    def cell(c):
+        return out.text(f"{fmt_num(c.mean)} ± {fmt_num(c.std)} ({c.n})")
     rows = []
     for env in envs:
         for e in exps:
-            if (env, e) not in cells or (env, e) not in ref_cells:
+            if (env, e) not in cells:
                 continue
-            ours, theirs = cells[(env, e)], ref_cells[(env, e)]
-            _, p = stats.welch(ours.values, theirs.values)
-            rows.append([out.text(rundirs.env_label(env)), out.text(rundirs.exp_label(e)),
-                         out.text(f"{fmt_num(ours.mean)} ± {fmt_num(ours.std)} ({ours.n})"),
-                         out.text(f"{fmt_num(theirs.mean)} ± {fmt_num(theirs.std)} ({theirs.n})"),
-                         fmt_num(ours.mean - theirs.mean), fmt_p(p)])
+            ours = cells[(env, e)]
+            if against is None:
+                if (env, e) not in ref_cells:
+                    continue
+                theirs = ref_cells[(env, e)]
+                rows.append([out.text(rundirs.env_label(env)), out.text(rundirs.exp_label(e)), cell(ours), cell(theirs),
+                             fmt_num(ours.mean - theirs.mean), fmt_p(stats.welch(ours.values, theirs.values)[1])])
+                continue
+            row = [out.text(rundirs.env_label(env)), out.text(rundirs.exp_label(e)), cell(ours)]
+            for a in against:
+                theirs = ref_cells.get((env, a))
+                row += ["–", "–"] if theirs is None else [cell(theirs), fmt_p(stats.welch(ours.values, theirs.values)[1])]
+            rows.append(row)
     at = f"at step {step:,}" if step is not None else "at the last epoch"
     if not rows:
         return out.note(f"(no task and exp name {at} has runs both here and in the reference file)")
+    if against is None:
+        header = ["Task", "Algorithm", "ours", "authors", "ours − authors", "p"]
+    else:
+        header = ["Task", "ours", "mean ± std (n)"]
+        for a in against:
+            header += [f"authors' {rundirs.exp_label(a)}", f"p vs {rundirs.exp_label(a)}"]
     return out.table(f"{metric} {at}: ours against the reference runs (the authors'), mean ± std (n), "
-                     "Welch's t-test", ["Task", "Algorithm", "ours", "authors", "ours − authors", "p"], rows)
+                     "Welch's t-test", header, rows)
 
 
 def comparison_pairs(exps, compare):
@@ -263,6 +279,8 @@ def main(argv=None):
                    "(one table each) instead of each run's last epoch")
     p.add_argument("--reference", metavar="FILE", help="compare with the runs of a reference file, e.g. "
                    "results/reference/authors_curves.csv (the authors' released runs), at the same steps")
+    p.add_argument("--against", nargs="+", metavar="ALGO", help="with --reference: test every exp name against "
+                   "the reference runs of these algorithms (default: each against the one of its own name)")
     p.add_argument("--out", help="write to this file instead of stdout")
     args = p.parse_args(argv)
     out = Markdown() if args.format == "markdown" else Latex()
@@ -273,7 +291,8 @@ def main(argv=None):
         if runs:
             groups = rundirs.group_runs(runs)
             envs, exps = rundirs.envs_of(groups), rundirs.exps_of(groups)
-            ref = (rundirs.group_runs(rundirs.load_reference(args.reference, args.envs, args.algos))
+            ref = (rundirs.group_runs(rundirs.load_reference(args.reference, args.envs,
+                                                             args.against or args.algos))
                    if args.reference else None)
             parts = []
             for step in args.step or [None]:
@@ -287,7 +306,8 @@ def main(argv=None):
                     # without --step: the reference at the step our runs ended at, when they all end there
                     ends = {float(s) for c in cells.values() for s in c.steps}
                     at = step if step is not None else (int(ends.pop()) if len(ends) == 1 else None)
-                    parts.append(reference_table(cells, summarise(ref, args.metric, at), envs, exps, out, args.metric, at)
+                    parts.append(reference_table(cells, summarise(ref, args.metric, at), envs, exps, out, args.metric, at,
+                                                 args.against)
                                  if at is not None else out.note("(--reference: our runs end at different steps; "
                                                                  "give --step)"))
                 if args.stats:

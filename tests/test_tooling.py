@@ -533,6 +533,14 @@ def test_table_at_steps_against_a_reference(synthetic, tmp_path):
     row = md_cells(md_row(at8.split("ours against the reference")[1], "Walker-Stand"))
     p = scipy_stats.ttest_ind(SARC_FINAL, REF_AT_8000, equal_var=False).pvalue
     assert row == ["Walker-Stand", "SARC", "921.0 ± 17.5 (5)", "850.0 ± 50.0 (3)", "71.0", f"{p:.3f}"]
+    # --against: every exp name tested against the authors' SARC
+    out = run_table(synthetic, "--step", "8000", "--reference", ref, "--against", "sarc", "--envs", "walker-stand")
+    part = out.split("ours against the reference")[1]
+    assert md_cells(next(line for line in part.splitlines() if line.startswith("| Task"))) == [
+        "Task", "ours", "mean ± std (n)", "authors' SARC", "p vs SARC"]
+    p = scipy_stats.ttest_ind(SAC_FINAL, REF_AT_8000, equal_var=False).pvalue
+    assert md_cells(md_row(part, "Walker-Stand")) == ["Walker-Stand", "SAC", "521.7 ± 22.5 (3)", "850.0 ± 50.0 (3)",
+                                                      f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"]
     code, _, err = call(table.main, synthetic, "--reference", tmp_path / "none.csv")
     assert code == 1 and "no reference file" in err
 
