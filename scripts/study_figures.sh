@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# study_figures.sh: regenerate docs/results/ (the figures and tables of docs/results.md) from the
+# runs kept in results/ and the authors' curves in results/reference/. Each line is one of the
+# commands docs/results.md shows under its figure or table.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+REF=results/reference/authors_curves.csv
+OUT=docs/results
+mkdir -p "$OUT"
+M=results/mechanism
+# Figure 1: sac.py and sarc.py against the authors' SAC and SARC (dashed)
+python scripts/plot.py $M --algos sac sarc --reference $REF --cols 2 --out $OUT/reproduction.png
+# Figure 2: the 2x2 of {L1, push}: sac (neither), sarc_kink0 (L1), sac_push2 (push), sarc (both)
+python scripts/plot.py $M --algos sac sarc sarc_kink0 sac_push2 --cols 2 --out $OUT/mechanism.png
+# Figure 3: mean Q over the training minibatches, ours and the authors' (their critic 1)
+python scripts/plot.py $M --metric qf_values --algos sac sarc --reference $REF --cols 2 --out $OUT/mean_q.png
+python scripts/plot.py $M --metric qf_values --algos sac sarc sarc_kink0 sac_push2 --cols 2 --out $OUT/mean_q_variants.png
+# Tables: test return at 40k and 100k steps, against the authors' SAC and SARC; SARC vs SAC
+python scripts/table.py $M --step 40000 100000 --reference $REF --against sac sarc --stats --bootstrap 2000 \
+    --out $OUT/mechanism_return.md
+# Q(s0, a0) of the test episodes and their Monte-Carlo return, at 100k steps
+python scripts/table.py $M --metric q_s0a0 --step 100000 --out $OUT/q_s0a0.md
+python scripts/table.py $M --metric mc_return --step 100000 --out $OUT/mc_return.md
+python scripts/table.py $M --metric qf_values --step 100000 --reference $REF --against sac sarc --out $OUT/mean_q.md
+if [[ -d results/autotune ]]; then
+  python scripts/plot.py results/autotune results/mechanism --algos sac sarc sac_autotune sarc_autotune --cols 2 \
+      --out $OUT/autotune.png
+  python scripts/table.py results/autotune results/mechanism --algos sac sarc sac_autotune sarc_autotune \
+      --step 40000 100000 --stats --bootstrap 2000 --out $OUT/autotune.md
+fi
+if [[ -d results/fingerspin ]]; then
+  python scripts/plot.py results/fingerspin --reference $REF --out $OUT/fingerspin.png
+  python scripts/table.py results/fingerspin --step 100000 200000 --reference $REF --against sac sarc --stats \
+      --bootstrap 2000 --out $OUT/fingerspin.md
+fi
