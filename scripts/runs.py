@@ -4,7 +4,9 @@ table.py.
 
 A run directory is {logdir}/{env}__{exp_name}__s{seed}/ holding progress.csv, one row per epoch
 with the columns epoch, step, test_return, test_return_std, q_error, ... (DESIGN.md section 4).
-Directories moved aside by the sweep ({name}.stale-{time}) and hidden ones are ignored.
+Directories moved aside by the sweep ({name}.stale-{time}) and hidden ones are ignored. One
+column is derived: q_gap = q_s0a0 - mc_return (the critic's Q(s0, a0) of the test episodes minus
+their discounted Monte-Carlo return; DESIGN.md section 4 says how to read it).
 """
 import csv
 import fnmatch
@@ -61,8 +63,11 @@ def read_progress(path):
             return float(text)
         except ValueError:
             return float("nan")
-    return {name: np.array([num(r[i]) if i < len(r) else np.nan for r in rows], dtype=float)
+    data = {name: np.array([num(r[i]) if i < len(r) else np.nan for r in rows], dtype=float)
             for i, name in enumerate(header)}
+    if "q_s0a0" in data and "mc_return" in data:  # how far the critic's Q(s0, a0) sits above the episode's return
+        data["q_gap"] = data["q_s0a0"] - data["mc_return"]
+    return data
 
 
 def find_run_dirs(logdirs):

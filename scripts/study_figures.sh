@@ -21,6 +21,7 @@ python scripts/table.py $M --step 40000 100000 --reference $REF --against sac sa
 # Q(s0, a0) of the test episodes and their Monte-Carlo return, at 100k steps
 python scripts/table.py $M --metric q_s0a0 --step 100000 --out $OUT/q_s0a0.md
 python scripts/table.py $M --metric mc_return --step 100000 --out $OUT/mc_return.md
+python scripts/table.py $M --metric q_gap --step 40000 100000 --stats --bootstrap 2000 --out $OUT/q_gap.md
 python scripts/table.py $M --metric qf_values --step 100000 --reference $REF --against sac sarc --out $OUT/mean_q.md
 if [[ -d results/autotune ]]; then
   python scripts/plot.py results/autotune results/mechanism --algos sac sarc sac_autotune sarc_autotune --cols 2 \

@@ -205,8 +205,8 @@ def comparison_pairs(exps, compare):
             if rundirs.family(e) == "sarc" and "sac" + e[len("sarc"):] in exps]
 
 
-def stats_tables(cells, envs, exps, out, metric, compare, n_boot):
-    parts = []
+def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
+    parts, what = [], f"{metric} at step {step:,}" if step is not None else f"final {metric}"
     for a, b in comparison_pairs(exps, compare):
         rows = []
         for env in envs:
@@ -222,7 +222,7 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot):
             parts.append(out.note(f"(no task has runs of both {la} and {lb} to compare)"))
         else:
             parts.append(out.table(
-                f"{la} vs {lb}: final {metric}, difference of means, 95% bootstrap interval "
+                f"{la} vs {lb}: {what}, difference of means, 95% bootstrap interval "
                 f"({n_boot} resamples of the seeds), Welch's t-test",
                 ["Task", f"{la} − {lb}", "95% CI", "t", "p", "n"], rows))
     # IQM across tasks of normalised scores
@@ -244,7 +244,7 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot):
     if any(not rundirs.is_dmc(env) for env in envs):
         rule.append("other tasks: min–max over all runs of the task in this table")
     parts.append(out.table(
-        f"Interquartile mean of normalised final {metric} across tasks and seeds "
+        f"Interquartile mean of normalised {what} across tasks and seeds "
         f"({'; '.join(rule)}); 95% stratified bootstrap interval ({n_boot} resamples)",
         ["Algorithm", "IQM", "95% CI", "tasks", "runs"], rows))
     return "\n\n".join(parts)
@@ -312,7 +312,7 @@ def main(argv=None):
                                                                  "give --step)"))
                 if args.stats:
                     parts.append(stats_tables(cells, rundirs.envs_of(cells), rundirs.exps_of(cells), out, args.metric,
-                                              args.compare, args.bootstrap))
+                                              args.compare, args.bootstrap, step))
             text = "\n\n".join(parts)
         else:
             text = paper_only(out)

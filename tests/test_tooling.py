@@ -494,6 +494,15 @@ def test_table_stats(synthetic):
     assert float(md_cells(md_row(iqm, "SARC"))[1]) == pytest.approx(0.6075, abs=1e-3)
 
 
+def test_q_gap_is_derived_from_q_s0a0_and_mc_return(tmp_path):
+    d = tmp_path / "walker-stand__sac__s0"
+    d.mkdir()
+    (d / "progress.csv").write_text("epoch,step,test_return,q_s0a0,mc_return\n1,4000,10,50.5,20.25\n2,8000,12,60,,\n")
+    data = rundirs.read_progress(d / "progress.csv")
+    assert data["q_gap"][0] == 30.25 and np.isnan(data["q_gap"][1])
+    assert "q_gap" not in rundirs.read_progress(write_run(tmp_path / "b", "walker-stand", "sac", 0, [1.0]) / "progress.csv")
+
+
 def write_reference(path):
     """A reference file in the authors' format: walker-stand SARC, 3 seeds, steps 4000/8000/12000."""
     lines = ["algo,task,seed,epoch,step,test_return,test_return_std,mean_q1,loss_q,loss_retro,time_s"]
