@@ -30,13 +30,14 @@ TORCH_THREADS = torch.get_num_threads()  # PyTorch's default, before a run chang
 EXIT_BAD_INPUT, EXIT_NON_FINITE, EXIT_CHECKPOINT_FAILED, EXIT_INTERRUPTED, EXIT_EVAL_FAILED = 2, 3, 4, 75, 1
 # Flags that may change when a run is resumed; every other flag must match the checkpoint.
 # (--compile, --cudagraphs, --eval-process and --threads change how the same arithmetic runs, not what it
-# computes; --keep-checkpoint only what is left on disk at the end.)
+# computes; --keep-checkpoint and --video-every only what is left on disk.)
 RESUMABLE_FLAGS = {"total_steps", "resume", "checkpoint_every", "device", "logdir", "compile", "cudagraphs",
                    "eval_process", "threads", "keep_checkpoint", "video_every"}
 # What checkpoints and final models hold besides tensors and plain Python values (numpy RNG states
 # and observations, the torch version string): allowed by name, so loading a file with
 # weights_only=True still cannot run code from it.
-SAFE_GLOBALS = [np._core.multiarray._reconstruct, np._core.multiarray.scalar, np.ndarray, np.dtype, torch.torch_version.TorchVersion,
+SAFE_GLOBALS = [np._core.multiarray._reconstruct, np._core.multiarray.scalar, np.ndarray, np.dtype,
+                torch.torch_version.TorchVersion,
                 *{type(np.dtype(t)) for t in (np.bool_, np.int32, np.int64, np.uint32, np.uint64, np.float32, np.float64)}]
 
 

@@ -34,3 +34,15 @@ if [[ -d results/fingerspin ]]; then
   python scripts/table.py results/fingerspin --step 100000 200000 --reference $REF --against sac sarc --stats \
       --bootstrap 2000 --out $OUT/fingerspin.md
 fi
+# Put each table into docs/results.md, between its markers <!-- table: FILE --> and <!-- end table -->.
+python - <<'PY'
+import re
+page = "docs/results.md"
+text = open(page).read()
+def fill(m):
+    body = open(m.group(1)).read().strip()
+    return f"{m.group(0).split('-->')[0]}-->\n{body}\n<!-- end table -->"
+new = re.sub(r"<!-- table: (\S+) -->.*?<!-- end table -->", fill, text, flags=re.S)
+open(page, "w").write(new)
+print(f"{page}: {len(re.findall(r'<!-- table: ', new))} tables filled in")
+PY
