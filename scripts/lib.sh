@@ -181,11 +181,9 @@ in_results() {
 save_result() {
   local r tmp
   r=$(result_dir_of "$1")
-  mkdir -p "$(dirname "$r")"
-  tmp=$(mktemp -d "$r.tmp.XXXXXX")
-  cp "$1/progress.csv" "$1/config.json" "$tmp/"
-  rm -rf "$r"
-  mv "$tmp" "$r"
+  mkdir -p "$(dirname "$r")" && tmp=$(mktemp -d "$r.tmp.XXXXXX") || return 1
+  if ! cp "$1/progress.csv" "$1/config.json" "$tmp/"; then rm -rf "$tmp"; return 1; fi
+  rm -rf "$r" && mv "$tmp" "$r"
 }
 
 # run_state DIR [TOTAL_STEPS]: complete (final_model.pt, or held by --results to TOTAL_STEPS),

@@ -88,7 +88,11 @@ echo "=== exit $RC after $(( SECONDS - START ))s" >>"$LOG"
 
 if (( RC == 0 )) && [[ -e $RUN_DIR/final_model.pt ]]; then
   if [[ -n $RESULTS ]]; then
-    save_result "$RUN_DIR"
+    if ! save_result "$RUN_DIR" 2>>"$LOG"; then  # e.g. a full disk: the run itself stays in RUN_DIR
+      echo "=== could not copy progress.csv and config.json to $(result_dir_of "$RUN_DIR") (see above); the run is complete in $RUN_DIR" >>"$LOG"
+      report failed results-copy
+      exit 1
+    fi
     echo "=== kept progress.csv and config.json in $(result_dir_of "$RUN_DIR")" >>"$LOG"
   fi
   report "done" 0

@@ -188,6 +188,17 @@ def test_sweep_results_keeps_finished_runs_and_skips_them(fake_dir, tmp_path):
     assert not list((tmp_path / "res" / "fingerspin").glob("*.tmp.*"))
 
 
+def test_sweep_results_copy_that_fails_is_reported_and_the_run_kept(fake_dir, tmp_path):
+    (tmp_path / "res").mkdir()
+    (tmp_path / "res" / "fingerspin").write_text("a file where the results folder should be\n")
+    r = sh("sweep.sh", "--preset", "fingerspin", "--algos", "sac", "--seeds", "0", "--results", "res", "--",
+           *FAKE_TINY, cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 1 and "1 runs: 0 done, 0 skipped (complete), 1 failed" in r.stdout, r.stdout
+    assert "[exit results-copy]" in r.stdout
+    run = tmp_path / "runs" / "fingerspin" / "finger-spin__sac__s0"
+    assert (run / "final_model.pt").exists() and "the run is complete in" in (run / "sweep.log").read_text()
+
+
 def test_dry_run_options_and_errors(fake_dir, tmp_path):
     r = sh("sweep.sh", "--algos", "sarc sac", "--envs", "walker-stand", "--seeds", "0 1", "--dry-run",
            "--", "--total-steps", "300", "--alpha", "0.3", cwd=tmp_path, scripts_dir=fake_dir)
