@@ -13,6 +13,10 @@ import envs
 from helpers import ROOT, TINY, read_progress, run_dir, run_script
 
 ENJOY = os.path.join(ROOT, "scripts", "enjoy.py")
+# MuJoCo renders through EGL here (Debian's libegl1 and libegl-mesa0); where envs.py found no EGL
+# library it set MUJOCO_GL=disable and DMC tasks cannot render at all: those tests say so and skip.
+needs_egl = pytest.mark.skipif(os.environ.get("MUJOCO_GL") == "disable",
+                               reason="no EGL library: MuJoCo cannot render")
 SHORT = [f for f in TINY if f != "--no-eval-process"]  # episodes of 100 steps at most
 SHORT[SHORT.index("--max-ep-len") + 1] = "25"  # rendering costs ~0.1 s a frame here
 
@@ -31,7 +35,8 @@ def assert_real_frames(frames, n=None):
     assert any(np.abs(f.astype(int) - frames[0]).mean() > 0.5 for f in frames[1:])  # it moves
 
 
-@pytest.mark.parametrize("env_id", ["walker-stand", "HopperBulletEnv-v0", "Pendulum-v1"])
+@pytest.mark.parametrize("env_id", [pytest.param("walker-stand", marks=needs_egl), "HopperBulletEnv-v0",
+                                    "Pendulum-v1"])
 def test_make_env_renders_frames_without_changing_the_env(env_id):
     plain, rendering = envs.make_env(env_id, 3), envs.make_env(env_id, 3, render_mode="rgb_array")
     for _ in range(5):
@@ -48,7 +53,8 @@ def test_make_env_renders_frames_without_changing_the_env(env_id):
 
 
 def test_no_renderer_is_a_clear_error():
-    code = "import envs\ntry:\n    envs.make_env('walker-stand', 0, render_mode='rgb_array')\nexcept envs.RenderError as e:\n    print(e)"
+    code = ("import envs\ntry:\n    envs.make_env('walker-stand', 0, render_mode='rgb_array')\n"
+            "except envs.RenderError as e:\n    print(e)")
     p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                        env=dict(os.environ, MUJOCO_GL="disable"), timeout=120)
     assert "cannot render walker-stand" in p.stdout and "MUJOCO_GL" in p.stdout and p.stderr == "", p.stderr
@@ -65,6 +71,7 @@ def video_run(tmp_path_factory):
     return logdir
 
 
+@needs_egl
 def test_video_every_records_the_first_test_episode_and_changes_nothing(video_run):
     path = run_dir(video_run, "walker-stand", "video")
     assert sorted(os.listdir(os.path.join(path, "videos"))) == ["step_200.mp4", "step_400.mp4"]
@@ -88,6 +95,7 @@ def enjoy(*args):
                           timeout=300)
 
 
+@needs_egl
 def test_enjoy_prints_returns_and_writes_one_video(video_run, tmp_path):
     path = run_dir(video_run, "walker-stand", "plain")
     p = enjoy(path, "--episodes", "2", "--video", tmp_path / "out" / "w.mp4")
@@ -110,6 +118,7 @@ def test_enjoy_a_pybullet_run(tmp_path):
     assert_real_frames(read_video(tmp_path / "h.mp4"), n=length)
 
 
+@needs_egl
 def test_enjoy_bad_input_is_one_line_and_exit_2(video_run, tmp_path):
     path = str(tmp_path / "run")
     shutil.copytree(run_dir(video_run, "walker-stand", "plain"), path)
@@ -129,6 +138,7 @@ def test_enjoy_bad_input_is_one_line_and_exit_2(video_run, tmp_path):
     assert p.returncode == 2 and "cannot render walker-stand" in p.stderr and "Traceback" not in p.stderr
 
 
+@needs_egl
 def test_model_files_load_without_running_code(video_run):
     """final_model.pt and checkpoint.pt load with weights_only=True (what enjoy.py and --resume use)."""
     import torch
