@@ -49,6 +49,14 @@ class Run:
         return self.data[metric]
 
 
+def _num(text):
+    """A cell as a float; an empty or non-numeric one is NaN."""
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
 def read_progress(path):
     """progress.csv as {column: float array}; empty or non-numeric cells are NaN."""
     with open(path, newline="") as f:
@@ -57,13 +65,7 @@ def read_progress(path):
         rows = [r for r in reader if r]
     if not header:
         return {}
-
-    def num(text):
-        try:
-            return float(text)
-        except ValueError:
-            return float("nan")
-    data = {name: np.array([num(r[i]) if i < len(r) else np.nan for r in rows], dtype=float)
+    data = {name: np.array([_num(r[i]) if i < len(r) else np.nan for r in rows], dtype=float)
             for i, name in enumerate(header)}
     if "q_s0a0" in data and "mc_return" in data:  # how far the critic's Q(s0, a0) sits above the episode's return
         data["q_gap"] = data["q_s0a0"] - data["mc_return"]
@@ -133,19 +135,13 @@ def load_reference(path, envs=None, exps=None):
         for r in reader:
             if _matches(r["task"], envs) and _matches(r["algo"], exps):
                 rows.setdefault((r["task"], r["algo"], int(r["seed"])), []).append(r)
-
-    def num(text):
-        try:
-            return float(text)
-        except (TypeError, ValueError):
-            return float("nan")
     runs = []
     for (env, exp, seed), rs in sorted(rows.items()):
         rs.sort(key=lambda r: float(r["step"]))
-        data = {"step": np.array([num(r["step"]) for r in rs])}
+        data = {"step": np.array([_num(r["step"]) for r in rs])}
         for theirs, ours in REFERENCE_COLUMNS.items():
             if theirs in rs[0]:
-                data[ours] = np.array([num(r[theirs]) for r in rs])
+                data[ours] = np.array([_num(r[theirs]) for r in rs])
         runs.append(Run(env, exp, seed, f"{path}#{exp}/{env}/s{seed}", data))
     return runs
 
