@@ -255,7 +255,9 @@ class Agent:
             actor_loss, logp_pi = self.actor_loss(batch[0], alpha)
             adam_step(self.pi_opt, torch.autograd.grad(actor_loss, self.pi_params))
             self.qf.requires_grad_(True)
-            stats["actor_loss"] = actor_loss.detach()
+            # mean log pi(a|s) (SpinningUp's LogPi): at -act_dim*log 2 the policy is uniform on the
+            # action box, and a critic that sees no reward holds alpha*(-log_pi)/(1-gamma).
+            stats.update(actor_loss=actor_loss.detach(), log_pi=logp_pi.mean())
             if args.autotune:
                 alpha_loss = -(self.log_alpha * (logp_pi + self.target_entropy)).mean()
                 self.alpha_opt.zero_grad(set_to_none=True)

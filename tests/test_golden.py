@@ -21,27 +21,36 @@ GOLDEN_ARGS = ["--env", "walker-stand", "--seed", "3", "--total-steps", "3000", 
                "--no-eval-process", "--threads", "1"]
 
 
-def progress_without_clock(path):
-    """progress.csv as text, the wall-clock columns removed; every other value as written."""
+# Columns added to progress.csv after the golden files were recorded (statistics only: they change
+# no other number, which is what the comparison below checks).
+ADDED_SINCE = {"sac": {"log_pi"}, "sarc": {"log_pi"}, "td3": set(), "ddpg": set()}
+
+
+def progress_without_clock(path, fields=None):
+    """progress.csv as text, the wall-clock columns removed (and only `fields`, if given); every
+    other value as written. Returns the text and the columns the file has."""
     with open(os.path.join(path, "progress.csv"), newline="") as f:
         rows = list(csv.DictReader(f))
-    fields = [k for k in rows[0] if k not in WALL_CLOCK]
+    have = [k for k in rows[0] if k not in WALL_CLOCK]
     out = io.StringIO()
-    w = csv.DictWriter(out, fields, extrasaction="ignore", lineterminator="\n")
+    w = csv.DictWriter(out, fields or have, extrasaction="ignore", lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
-    return out.getvalue()
+    return out.getvalue(), have
 
 
 @pytest.mark.parametrize("algo", ["sac", "sarc", "td3", "ddpg"])
 def test_script_reproduces_its_golden_progress(algo, tmp_path):
     run_script(f"{algo}.py", tmp_path, *GOLDEN_ARGS)
-    got = progress_without_clock(run_dir(tmp_path, "walker-stand", algo, 3))
+    path = run_dir(tmp_path, "walker-stand", algo, 3)
     golden = os.path.join(GOLDEN_DIR, f"{algo}.csv")
     if os.environ.get("SARC_RECORD_GOLDEN") == "1":
         with open(golden, "w") as f:
-            f.write(got)
+            f.write(progress_without_clock(path)[0])
     with open(golden) as f:
         expected = f.read()
+    golden_fields = expected.splitlines()[0].split(",")
+    got, have = progress_without_clock(path, golden_fields)
+    assert set(have) - set(golden_fields) == ADDED_SINCE[algo]
     assert got.count("\n") == 4  # header and 3 epochs
     assert got == expected, f"{algo}.py no longer reproduces {golden}:\n--- golden\n{expected}--- now\n{got}"

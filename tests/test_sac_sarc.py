@@ -206,6 +206,24 @@ def test_sarc_with_kappa_0_is_sac():
     assert b.logs["losses/retro_loss"][-1].item() == pytest.approx(2 * b.logs["losses/retro_l1"][-1].item(), rel=1e-5)
 
 
+@pytest.mark.parametrize("module", [sac, sarc])
+def test_log_pi_is_the_actors_mean_log_prob_before_its_step(module):
+    """log_pi: mean log pi(a|s) over the batch of the actor step (SpinningUp's LogPi), from the
+    actor as it was before that step; computed again by hand from a copy and the same RNG draws."""
+    agent = make_agent(module)
+    ref = copy.deepcopy(agent)
+    batch = random_batch(5)
+    torch.manual_seed(11)
+    agent.update(batch, 0)
+    torch.manual_seed(11)
+    ref.critic_loss(*batch, ref.log_alpha.detach().exp())  # draws a' ~ pi(s') first, as update does
+    with torch.no_grad():
+        _, logp = ref.actor(batch[0])
+    assert agent.logs["losses/log_pi"][-1].item() == pytest.approx(logp.mean().item(), rel=1e-6)
+    # a fresh tanh-Gaussian actor (std ~ e^0) is near uniform on [-1, 1]^2: mean log pi near -2 log 2
+    assert -2 * math.log(2) - 0.5 < logp.mean().item() < -2 * math.log(2) + 1.0
+
+
 def test_policy_delay_2_half_as_many_actor_updates():
     agent = make_agent(sac, "--policy-delay", "2")
     for j in range(50):
@@ -296,7 +314,7 @@ def test_same_seed_same_results_other_seed_differs(tmp_path):
 
 COMMON_TAGS = {"eval/test_return", "eval/test_return_std", "eval/q_error", "charts/episodic_return",
                "charts/episodic_length", "charts/SPS", "losses/qf_loss", "losses/actor_loss", "losses/qf_values",
-               "losses/alpha"}
+               "losses/alpha", "losses/log_pi"}
 SARC_TAGS = {"losses/retro_loss", "losses/retro_l1", "losses/retro_gap", "losses/qf_mse"}
 
 
