@@ -10,6 +10,11 @@ float32 `Box` action space:
   `terminated=True` (discount 0). The observation dict is flattened by concatenating its entries
   in the order of the adapter's Dict space, i.e. alphabetical by key (walker: height,
   orientations, velocity).
+  `domain-task-legacyinertia` (e.g. `finger-spin-legacyinertia`) is the same task with every
+  body's mass, centre of mass and inertia as MuJoCo computed them before release 2.1.2, which
+  approximated each capsule by a cylinder (its middle section extended by half the radius at both
+  ends; exact since). dm_control shipped MuJoCo 2.0 until release 0.0.403778684, so older runs
+  (such as, perhaps, the paper's) simulated these bodies; docs/results.md section 5.
 * PyBullet tasks by gymnasium id (`AntBulletEnv-v0`, `HopperBulletEnv-v0`, ...), registered by
   the pybullet-envs-gymnasium package, terminations kept.
 * Any other registered gymnasium id with a Box action space (`Pendulum-v1`, ...).
@@ -31,7 +36,7 @@ os.environ.setdefault("MUJOCO_GL", "egl" if ctypes.util.find_library("EGL") else
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
-FAMILIES = ("DeepMind Control Suite 'domain-task' (e.g. walker-walk)",
+FAMILIES = ("DeepMind Control Suite 'domain-task' (e.g. walker-walk; 'domain-task-legacyinertia': MuJoCo < 2.1.2's capsule inertia)",
             "PyBullet gymnasium ids (e.g. HopperBulletEnv-v0)",
             "other registered gymnasium ids with a Box action space (e.g. Pendulum-v1)")
 
@@ -78,6 +83,50 @@ def dmc_tasks():
     """All DeepMind Control Suite tasks as 'domain-task' names."""
     from dm_control import suite
     return [f"{domain}-{task}" for domain, task in suite.ALL_TASKS]
+
+
+# DMC tasks with MuJoCo < 2.1.2's capsule inertia: "<domain>-<task>" + LEGACY_INERTIA.
+LEGACY_INERTIA = "-legacyinertia"
+
+
+def legacy_capsule_model(xml, assets=None):
+    """Compile an MJCF text with every capsule replaced by the cylinder MuJoCo < 2.1.2 used for its
+    inertia: the middle section extended by half the radius at both ends (MuJoCo 2.1.2 changelog).
+    Only the bodies' inertia of the result is meant to be used."""
+    import mujoco
+    spec = mujoco.MjSpec.from_string(xml.decode() if isinstance(xml, bytes) else xml, assets or {})
+    for g in spec.geoms:  # with their default classes applied
+        if g.type != mujoco.mjtGeom.mjGEOM_CAPSULE:
+            continue
+        r = g.size[0]
+        if np.isnan(g.fromto[0]):  # centred at pos, half-length size[1]
+            g.size = [r, g.size[1] + r / 2, 0]
+        else:
+            a, b = np.array(g.fromto[:3]), np.array(g.fromto[3:])
+            u = (b - a) / np.linalg.norm(b - a)
+            g.fromto = [*(a - u * r / 2), *(b + u * r / 2)]
+        g.type = mujoco.mjtGeom.mjGEOM_CYLINDER
+    return spec.compile()
+
+
+def set_legacy_capsule_inertia(physics, domain):
+    """Give every body of a loaded DMC `domain` the mass, centre and inertia of its MuJoCo < 2.1.2
+    compilation; the geometry that collides is unchanged."""
+    import mujoco
+    from dm_control import suite
+    try:
+        xml, assets = getattr(suite, domain).get_model_and_assets()
+    except (AttributeError, TypeError):  # e.g. swimmer, lqr, manipulator: built per task
+        raise UnknownEnvError(f"{domain}{LEGACY_INERTIA}: {domain} has no single default model to compute "
+                              "legacy inertia from") from None
+    old = legacy_capsule_model(xml, assets)
+    model = physics.model
+    if old.nbody != model.nbody:
+        raise UnknownEnvError(f"{domain}{LEGACY_INERTIA}: this task builds a model other than {domain}'s default "
+                              "one, which legacy inertia is computed from")
+    for field in ("body_mass", "body_ipos", "body_iquat", "body_inertia"):
+        getattr(model, field)[:] = getattr(old, field)
+    mujoco.mj_setConst(model.ptr, physics.data.ptr)  # the constants derived from the masses
 
 
 def pybullet_tasks():
@@ -128,17 +177,20 @@ def make_env(env_id, seed=None, render_mode=None):
     if env_id in gym.registry:
         with _quiet_stdout():
             env = gym.make(env_id) if render_mode is None else _make_rendering(env_id)
-    elif env_id in dmc_tasks():
+    elif env_id.removesuffix(LEGACY_INERTIA) in dmc_tasks():
         from dm_control import suite
         from shimmy.dm_control_compatibility import DmControlCompatibilityV0
         if render_mode is not None and os.environ.get("MUJOCO_GL") in ("disable", "", None):
             raise RenderError(f"cannot render {env_id}: MuJoCo has no renderer here (MUJOCO_GL="
                               f"{os.environ.get('MUJOCO_GL')!r}; no EGL library was found). Install libEGL "
                               "(e.g. Debian's libegl1) or set MUJOCO_GL=osmesa")
-        domain, task = env_id.split("-", 1)
+        domain, task = env_id.removesuffix(LEGACY_INERTIA).split("-", 1)
         height, width = FRAME_SIZE
+        dm_env = suite.load(domain, task)
+        if env_id.endswith(LEGACY_INERTIA):
+            set_legacy_capsule_inertia(dm_env.physics, domain)
         env = gym.wrappers.FlattenObservation(DmControlCompatibilityV0(
-            suite.load(domain, task), render_mode=render_mode,
+            dm_env, render_mode=render_mode,
             render_kwargs={"height": height, "width": width, "camera_id": 0}))
     else:
         raise _unknown(env_id)

@@ -8,15 +8,15 @@
 # the preset's flags (preset_flags: PAPER_FLAGS, 2M steps as in the paper, for the paper's
 # experiments). The paper's presets reuse the plain exp names (sarc, sac, ...) for runs that are
 # identical to table1's, so those run directories are shared: after table1, `--preset delayed`
-# only has delayed SAC left to run. Our own studies (mechanism, autotune, fingerspin, kappa) run
+# only has delayed SAC left to run. Our own studies (mechanism, autotune, fingerspin[_legacy], kappa) run
 # fewer steps, so their runs live in LOGDIR/PRESET/ (preset_subdir): a 100k-step
 # walker-stand__sac__s0 must never pass for table1's 2M-step one.
 
 DMC_TASKS="walker-stand walker-walk finger-spin cheetah-run reacher-easy reacher-hard"
 BULLET_TASKS="AntBulletEnv-v0 HalfCheetahBulletEnv-v0 HopperBulletEnv-v0 ReacherBulletEnv-v0 Walker2DBulletEnv-v0"
 PAPER_FLAGS="--total-steps 2000000"
-PRESETS="table1 pybullet delayed alpha qerror net400300 mechanism autotune fingerspin kappa"
-STUDY_PRESETS="mechanism autotune fingerspin kappa"  # ours, beyond the paper (DESIGN.md section 6)
+PRESETS="table1 pybullet delayed alpha qerror net400300 mechanism autotune fingerspin fingerspin_legacy kappa"
+STUDY_PRESETS="mechanism autotune fingerspin fingerspin_legacy kappa"  # ours, beyond the paper (DESIGN.md section 6)
 
 # preset_describe NAME: one line for --help and --list-presets.
 preset_describe() {
@@ -30,6 +30,7 @@ preset_describe() {
     mechanism) echo "100k steps: sac, sarc, sarc_kink0 (the L1 alone), sac_push2 (the push alone) on walker-stand, cheetah-run: 40 runs" ;;
     autotune)  echo "100k steps: sac and sarc with --autotune on walker-stand, cheetah-run: 20 runs" ;;
     fingerspin) echo "200k steps: sac and sarc on finger-spin: 10 runs" ;;
+    fingerspin_legacy) echo "200k steps: sac and sarc on finger-spin-legacyinertia (MuJoCo < 2.1.2's capsule inertia): 10 runs" ;;
     kappa)     echo "100k steps: sarc at kappa 1 and 4 (tau 3/4, 9/10) on cheetah-run: 10 runs" ;;
     *) return 1 ;;
   esac
@@ -46,6 +47,7 @@ preset_envs() {
     net400300) echo "$DMC_TASKS $BULLET_TASKS" ;;
     mechanism|autotune) echo "walker-stand cheetah-run" ;;
     fingerspin) echo "finger-spin" ;;
+    fingerspin_legacy) echo "finger-spin-legacyinertia" ;;
     kappa)     echo "cheetah-run" ;;
     *) return 1 ;;
   esac
@@ -63,7 +65,7 @@ preset_variants() {
                                    "sac sac_400x300 --hidden-sizes 400 300" ;;
     mechanism)       printf '%s\n' "sac sac" "sarc sarc" "sarc sarc_kink0 --kink-grad 0" "sac sac_push2 --q-push 2" ;;
     autotune)        printf '%s\n' "sac sac_autotune --autotune" "sarc sarc_autotune --autotune" ;;
-    fingerspin)      printf '%s\n' "sac sac" "sarc sarc" ;;
+    fingerspin|fingerspin_legacy) printf '%s\n' "sac sac" "sarc sarc" ;;
     kappa)           printf '%s\n' "sarc sarc_kappa1 --kappa 1" "sarc sarc_kappa4 --kappa 4" ;;
     *) return 1 ;;
   esac
@@ -73,7 +75,7 @@ preset_variants() {
 preset_flags() {
   case $1 in
     mechanism|autotune|kappa) echo "--total-steps 100000" ;;
-    fingerspin) echo "--total-steps 200000" ;;
+    fingerspin|fingerspin_legacy) echo "--total-steps 200000" ;;
     *) echo "$PAPER_FLAGS" ;;
   esac
 }

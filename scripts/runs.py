@@ -230,8 +230,9 @@ def exp_label(exp):
 
 
 def is_dmc(env):
-    """DeepMind Control Suite tasks are named domain-task (walker-walk, ball_in_cup-catch)."""
-    return re.fullmatch(r"[a-z_]+-[a-z_]+", env) is not None
+    """DeepMind Control Suite tasks are named domain-task (walker-walk, ball_in_cup-catch), and
+    domain-task-legacyinertia for their MuJoCo < 2.1.2 inertia (envs.py)."""
+    return re.fullmatch(r"[a-z_]+-[a-z_]+(-legacyinertia)?", env) is not None
 
 
 def env_label(env):

@@ -131,3 +131,42 @@ def test_cli_lists_names_and_rejects_unknown():
     assert "AntBulletEnv-v0" in p.stdout
     p = run_envs_py("no-such-task")
     assert p.returncode == 1 and "Traceback" not in p.stderr and "unknown environment" in p.stderr
+
+
+# --- domain-task-legacyinertia: MuJoCo < 2.1.2's capsule inertia ------------------------------
+def test_legacy_capsule_model_gives_the_extended_cylinders():
+    """Each capsule becomes the cylinder of its middle section extended by r/2 at both ends; MuJoCo
+    then gives that cylinder's mass, rho * pi * r^2 * (2h + r), and its centre."""
+    import math
+    import mujoco
+    xml = """<mujoco><worldbody>
+      <body name="a"><joint type="hinge"/><geom type="capsule" size=".04 .09" pos=".02 0 0"/></body>
+      <body name="b"><joint type="hinge"/><geom type="capsule" size=".03" fromto="0 0 0 0 0 -.17"/></body>
+    </worldbody></mujoco>"""
+    old = envs.legacy_capsule_model(xml)
+    new = mujoco.MjModel.from_xml_string(xml)
+    assert list(old.geom_type) == [mujoco.mjtGeom.mjGEOM_CYLINDER] * 2
+    rho = 1000.0  # MuJoCo's default geom density
+    assert old.body("a").mass[0] == pytest.approx(rho * math.pi * 0.04**2 * (2 * 0.09 + 0.04), rel=1e-9)
+    assert old.body("b").mass[0] == pytest.approx(rho * math.pi * 0.03**2 * (0.17 + 0.03), rel=1e-9)
+    np.testing.assert_allclose(old.body("b").ipos, [0, 0, -0.085], atol=1e-12)  # symmetric extension
+    assert new.body("a").mass[0] == pytest.approx(rho * math.pi * (0.04**2 * 0.18 + 4 / 3 * 0.04**3), rel=1e-9)
+
+
+def test_finger_spin_legacyinertia_is_finger_spin_with_lighter_capsules():
+    import math
+    import mujoco
+    spinner_decoration = 1000 * math.pi * 0.02**2 * 0.09  # a cylinder either way
+    expect = {"finger-spin": 2 * 1000 * math.pi * (0.04**2 * 0.18 + 4 / 3 * 0.04**3) + spinner_decoration,
+              "finger-spin-legacyinertia": 2 * 1000 * math.pi * 0.04**2 * 0.22 + spinner_decoration}
+    spaces = {}
+    for env_id, mass in expect.items():
+        env = envs.make_env(env_id, seed=0)
+        physics = env.unwrapped._env.physics
+        assert physics.model.body_mass[physics.model.name2id("spinner", "body")] == pytest.approx(mass, rel=1e-9)
+        assert mujoco.mjtGeom.mjGEOM_CAPSULE in set(physics.model.geom_type)  # what collides is unchanged
+        spaces[env_id] = (env.observation_space, env.action_space)
+        o, r, *_ = env.step(env.action_space.sample())
+        assert o.shape == (9,) and r in (0.0, 1.0)
+        env.close()
+    assert spaces["finger-spin"] == spaces["finger-spin-legacyinertia"]

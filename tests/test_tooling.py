@@ -137,6 +137,7 @@ STUDIES = {
     "autotune": (["walker-stand", "cheetah-run"], "100000",
                  {"sac_autotune": ("sac", ["--autotune"]), "sarc_autotune": ("sarc", ["--autotune"])}),
     "fingerspin": (["finger-spin"], "200000", {"sac": ("sac", []), "sarc": ("sarc", [])}),
+    "fingerspin_legacy": (["finger-spin-legacyinertia"], "200000", {"sac": ("sac", []), "sarc": ("sarc", [])}),
     "kappa": (["cheetah-run"], "100000", {"sarc_kappa1": ("sarc", ["--kappa", "1"]),
                                           "sarc_kappa4": ("sarc", ["--kappa", "4"])}),
 }
@@ -621,23 +622,3 @@ def test_shell_scripts_parse_and_lint():
         r = subprocess.run(["shellcheck", "-x", *[f.relative_to(ROOT) for f in scripts]], cwd=ROOT, capture_output=True, text=True)
         assert r.returncode == 0, r.stdout
 
-
-# --- scripts/fingerspin_physics.py: MuJoCo < 2.1.2's capsule inertia --------------------------
-def test_old_capsule_inertia_is_the_extended_cylinders():
-    """Each capsule becomes the cylinder of its middle section extended by r/2 at both ends; MuJoCo
-    then gives that cylinder's mass, rho * pi * r^2 * (2h + r), and its centre."""
-    import mujoco
-    import fingerspin_physics
-    xml = """<mujoco><worldbody>
-      <body name="a"><joint type="hinge"/><geom type="capsule" size=".04 .09" pos=".02 0 0"/></body>
-      <body name="b"><joint type="hinge"/><geom type="capsule" size=".03" fromto="0 0 0 0 0 -.17"/></body>
-    </worldbody></mujoco>"""
-    old = mujoco.MjModel.from_xml_string(fingerspin_physics.old_capsule_xml(xml))
-    new = mujoco.MjModel.from_xml_string(xml)
-    assert list(old.geom_type) == [mujoco.mjtGeom.mjGEOM_CYLINDER] * 2
-    rho = 1000.0  # MuJoCo's default geom density
-    assert old.body("a").mass[0] == pytest.approx(rho * math.pi * 0.04**2 * (2 * 0.09 + 0.04), rel=1e-9)
-    assert old.body("b").mass[0] == pytest.approx(rho * math.pi * 0.03**2 * (0.17 + 0.03), rel=1e-9)
-    np.testing.assert_allclose(old.body("b").ipos, [0, 0, -0.085], atol=1e-12)  # same centre: symmetric extension
-    # today's exact capsule is heavier by its two hemispheres less the two r/2 cylinder ends
-    assert new.body("a").mass[0] == pytest.approx(rho * math.pi * (0.04**2 * 0.18 + 4 / 3 * 0.04**3), rel=1e-9)
