@@ -29,7 +29,7 @@ if [[ -d results/autotune ]]; then
   python scripts/table.py results/autotune results/mechanism --algos sac sarc sac_autotune sarc_autotune \
       --step 40000 100000 --stats --bootstrap 2000 --out $OUT/autotune.md
   # the alpha each tuned run settles on
-  python scripts/table.py results/autotune --metric alpha --step 40000 100000 --out $OUT/autotune_alpha.md
+  python scripts/table.py results/autotune --metric alpha --step 40000 100000 --digits 4 --out $OUT/autotune_alpha.md
 fi
 if [[ -d results/fingerspin ]]; then
   python scripts/plot.py results/fingerspin --reference $REF --out $OUT/fingerspin.png
@@ -40,7 +40,7 @@ if [[ -d results/fingerspin ]]; then
   python scripts/plot.py results/fingerspin --metric log_pi --out $OUT/fingerspin_log_pi.png
   python scripts/table.py results/fingerspin --metric qf_values --step 40000 100000 200000 --reference $REF \
       --against sac sarc --out $OUT/fingerspin_mean_q.md
-  python scripts/table.py results/fingerspin --metric log_pi --step 40000 100000 200000 --out $OUT/fingerspin_log_pi.md
+  python scripts/table.py results/fingerspin --metric log_pi --step 40000 100000 200000 --digits 3 --out $OUT/fingerspin_log_pi.md
 fi
 # Put each table into docs/results.md, between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'

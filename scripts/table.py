@@ -73,7 +73,11 @@ def best(cells, lower_is_better=False):
     return {exp for exp, m in means.items() if m == target}
 
 
-def fmt_num(x, digits=1):
+DIGITS = 1  # decimals of the means, stds and differences (--digits)
+
+
+def fmt_num(x, digits=None):
+    digits = DIGITS if digits is None else digits
     return "–" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
 
 
@@ -281,8 +285,13 @@ def main(argv=None):
                    "results/reference/authors_curves.csv (the authors' released runs), at the same steps")
     p.add_argument("--against", nargs="+", metavar="ALGO", help="with --reference: test every exp name against "
                    "the reference runs of these algorithms (default: each against the one of its own name)")
+    p.add_argument("--digits", type=int, default=1, help="decimals of the means and stds (e.g. 4 for alpha)")
     p.add_argument("--out", help="write to this file instead of stdout")
     args = p.parse_args(argv)
+    if not 0 <= args.digits <= 12:
+        p.error(f"--digits must be between 0 and 12, got {args.digits}")
+    global DIGITS
+    DIGITS = args.digits
     out = Markdown() if args.format == "markdown" else Latex()
     try:
         runs = rundirs.load_runs(args.logdirs, args.envs, args.algos)

@@ -566,6 +566,17 @@ def test_table_at_steps_against_a_reference(synthetic, tmp_path):
     assert code == 1 and "no reference file" in err
 
 
+def test_table_digits_for_small_metrics(tmp_path):
+    """--digits: alpha-sized numbers (0.0063) are not printed as 0.0."""
+    for seed, v in enumerate([0.0061, 0.0065]):
+        write_run(tmp_path, "walker-stand", "sac_autotune", seed, [0.2, v])
+    out = run_table(tmp_path, "--digits", "4")
+    assert md_cells(md_row(out, "Walker-Stand"))[1] == "**0.0063 ± 0.0003** (2)"
+    assert md_cells(md_row(run_table(tmp_path), "Walker-Stand"))[1] == "**0.0 ± 0.0** (2)"  # the default: 1 decimal
+    code, _, err = call(table.main, tmp_path, "--digits", "-1")
+    assert code == 2 and "--digits must be between 0 and 12" in err
+
+
 def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, monkeypatch):
     drawn = []
     real = matplotlib.axes.Axes.plot
