@@ -2,7 +2,7 @@
 # run_one.sh LIST INDEX: execute run INDEX (0-based line) of a sweep run list (see lib.sh).
 #
 # Used by sweep.sh (one per worker) and by the Slurm job array (one per array task). Skips a
-# complete run (final_model.pt), resumes one with a checkpoint (--resume), moves a directory
+# complete run (final_model.pt; copied to --results first if it is not there yet), resumes one with a checkpoint (--resume), moves a directory
 # without a checkpoint aside to DIR.stale-TIMESTAMP and starts afresh. The run's output is
 # appended to RUN_DIR/sweep.log. SIGTERM/SIGINT are passed on to the run, which writes a
 # checkpoint and exits 75 ("interrupted"); SIGUSR1 too, and then, inside a Slurm job, the job is
@@ -38,6 +38,17 @@ report() {
   fi
 }
 
+# keep_result NOTE: copy the finished run to --results; on failure (e.g. a full disk) report it
+# and exit 1, the run itself staying complete in RUN_DIR.
+keep_result() {
+  if ! save_result "$RUN_DIR" 2>>"$RUN_DIR/sweep.log"; then
+    echo "=== could not copy progress.csv and config.json to $(result_dir_of "$RUN_DIR") (see above); the run is complete in $RUN_DIR" >>"$RUN_DIR/sweep.log"
+    report failed results-copy
+    exit 1
+  fi
+  echo "=== kept progress.csv and config.json in $(result_dir_of "$RUN_DIR")$1" >>"$RUN_DIR/sweep.log"
+}
+
 LOCK_DIR="$(dirname "$RUN_DIR")/.sweep-locks"
 mkdir -p "$LOCK_DIR"
 exec 9>"$LOCK_DIR/$NAME.lock"
@@ -47,7 +58,12 @@ if command -v flock >/dev/null && ! flock -n 9; then
 fi
 
 case $(run_state "$RUN_DIR" "$(total_steps_of "${RUN_ARGS[@]}")") in
-  complete) report skipped 0; exit 0 ;;
+  complete)
+    # finished but never copied (e.g. the session ended between the two): copy it now
+    if [[ -n $RESULTS && -e $RUN_DIR/final_model.pt ]] && ! in_results "$RUN_DIR" "$(total_steps_of "${RUN_ARGS[@]}")"; then
+      keep_result " (the run was complete)"
+    fi
+    report skipped 0; exit 0 ;;
   resume) CMD+=(--resume); ACTION=resume ;;
   stale)
     STALE="$RUN_DIR.stale-$(date +%Y%m%d-%H%M%S)"
@@ -88,12 +104,7 @@ echo "=== exit $RC after $(( SECONDS - START ))s" >>"$LOG"
 
 if (( RC == 0 )) && [[ -e $RUN_DIR/final_model.pt ]]; then
   if [[ -n $RESULTS ]]; then
-    if ! save_result "$RUN_DIR" 2>>"$LOG"; then  # e.g. a full disk: the run itself stays in RUN_DIR
-      echo "=== could not copy progress.csv and config.json to $(result_dir_of "$RUN_DIR") (see above); the run is complete in $RUN_DIR" >>"$LOG"
-      report failed results-copy
-      exit 1
-    fi
-    echo "=== kept progress.csv and config.json in $(result_dir_of "$RUN_DIR")" >>"$LOG"
+    keep_result ""
   fi
   report "done" 0
 elif (( RC == 75 )); then

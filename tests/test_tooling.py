@@ -189,6 +189,24 @@ def test_sweep_results_keeps_finished_runs_and_skips_them(fake_dir, tmp_path):
     assert not list((tmp_path / "res" / "fingerspin").glob("*.tmp.*"))
 
 
+def test_sweep_results_copies_a_complete_run_that_was_never_copied(fake_dir, tmp_path):
+    """A run that finished but was not copied (the session ended between the two) is copied when
+    the sweep is run again, and not run again."""
+    args = ["--preset", "fingerspin", "--algos", "sac", "--seeds", "0", "--results", "res", "--", *FAKE_TINY]
+    r = sh("sweep.sh", *args, cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 0 and "1 runs: 1 done" in r.stdout, r.stdout + r.stderr
+    shutil.rmtree(tmp_path / "res")
+    run = tmp_path / "runs" / "fingerspin" / "finger-spin__sac__s0"
+    invocations = (run / "invocations.txt").read_text()
+    r = sh("sweep.sh", *args, cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 0 and "1 runs: 0 done, 1 skipped (complete)" in r.stdout, r.stdout + r.stderr
+    assert (run / "invocations.txt").read_text() == invocations  # not run again
+    kept = tmp_path / "res" / "fingerspin" / "finger-spin__sac__s0"
+    assert sorted(p.name for p in kept.iterdir()) == ["config.json", "progress.csv"]
+    assert (kept / "progress.csv").read_text() == (run / "progress.csv").read_text()
+    assert "(the run was complete)" in (run / "sweep.log").read_text()
+
+
 def test_sweep_results_copy_that_fails_is_reported_and_the_run_kept(fake_dir, tmp_path):
     (tmp_path / "res").mkdir()
     (tmp_path / "res" / "fingerspin").write_text("a file where the results folder should be\n")
