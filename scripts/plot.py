@@ -94,7 +94,7 @@ def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=Non
             ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.18, linewidth=0)
             max_step = max(max_step, steps[-1])
         for exp in exps:
-            ref = (reference or {}).get((env, exp))
+            ref = (reference or {}).get((rundirs.reference_task(env), exp))
             if not ref or (env, exp) not in groups or metric not in ref[0].data:
                 continue
             steps, values = rundirs.align(ref, metric)
@@ -144,7 +144,7 @@ def main(argv=None):
                       f"{' matching the --envs/--algos given' if args.envs or args.algos else ''}\n")
         out = args.out or os.path.join(args.logdirs[0], args.metric)
         base, ext = os.path.splitext(out)
-        ref = rundirs.group_runs(rundirs.load_reference(args.reference, args.envs, args.algos)) if args.reference else None
+        ref = rundirs.group_runs(rundirs.load_reference(args.reference, rundirs.reference_tasks(runs), args.algos)) if args.reference else None
         paths = plot(rundirs.group_runs(runs), args.metric, base if ext.lower() in (".png", ".pdf") else out,
                      args.cols, args.logy, args.title, ref)
     except (KeyError, FileNotFoundError) as e:

@@ -235,9 +235,29 @@ def is_dmc(env):
     return re.fullmatch(r"[a-z_]+-[a-z_]+(-legacyinertia)?", env) is not None
 
 
+LEGACY_SUFFIX = "-legacyinertia"
+
+
+def reference_task(env):
+    """The reference file's task to compare one of our tasks with: a -legacyinertia variant is
+    compared with the task itself (the authors' runs name no MuJoCo release, so which inertia they
+    ran is what such a comparison asks)."""
+    return env[:-len(LEGACY_SUFFIX)] if is_dmc(env) and env.endswith(LEGACY_SUFFIX) else env
+
+
+def reference_tasks(runs):
+    """The reference tasks that runs are compared with (reference_task of each run's task)."""
+    return sorted({reference_task(r.env) for r in runs})
+
+
 def env_label(env):
-    """walker-stand -> Walker-Stand; other ids stay as they are."""
-    return "-".join(p.capitalize() for p in env.split("-")) if is_dmc(env) else env
+    """walker-stand -> Walker-Stand, finger-spin-legacyinertia -> Finger-Spin (legacy inertia);
+    other ids stay as they are."""
+    if not is_dmc(env):
+        return env
+    base = reference_task(env)
+    label = "-".join(p.capitalize() for p in base.split("-"))
+    return label + (" (legacy inertia)" if base != env else "")
 
 
 def env_key(env):

@@ -42,6 +42,15 @@ if [[ -d results/fingerspin ]]; then
       --against sac sarc --out $OUT/fingerspin_mean_q.md
   python scripts/table.py results/fingerspin --metric log_pi --step 40000 100000 200000 --digits 3 --out $OUT/fingerspin_log_pi.md
 fi
+if [[ -d results/fingerspin_legacy ]]; then
+  # the follow-up: finger-spin with MuJoCo < 2.1.2's capsule inertia, beside today's and the authors'
+  python scripts/plot.py results/fingerspin results/fingerspin_legacy --reference $REF --cols 2 \
+      --out $OUT/fingerspin_legacy.png
+  python scripts/table.py results/fingerspin results/fingerspin_legacy --step 40000 100000 200000 --reference $REF \
+      --against sac sarc --out $OUT/fingerspin_legacy.md
+  python scripts/table.py results/fingerspin results/fingerspin_legacy --metric qf_values --step 100000 200000 \
+      --reference $REF --against sac sarc --out $OUT/fingerspin_legacy_mean_q.md
+fi
 # Put each table into docs/results.md, between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'
 import re

@@ -177,15 +177,15 @@ def reference_table(cells, ref_cells, envs, exps, out, metric, step, against=Non
                 continue
             ours = cells[(env, e)]
             if against is None:
-                if (env, e) not in ref_cells:
+                theirs = ref_cells.get((rundirs.reference_task(env), e))
+                if theirs is None:
                     continue
-                theirs = ref_cells[(env, e)]
                 rows.append([out.text(rundirs.env_label(env)), out.text(rundirs.exp_label(e)), cell(ours), cell(theirs),
                              fmt_num(ours.mean - theirs.mean), fmt_p(stats.welch(ours.values, theirs.values)[1])])
                 continue
             row = [out.text(rundirs.env_label(env)), out.text(rundirs.exp_label(e)), cell(ours)]
             for a in against:
-                theirs = ref_cells.get((env, a))
+                theirs = ref_cells.get((rundirs.reference_task(env), a))
                 row += ["–", "–"] if theirs is None else [cell(theirs), fmt_p(stats.welch(ours.values, theirs.values)[1])]
             rows.append(row)
     at = f"at step {step:,}" if step is not None else "at the last epoch"
@@ -300,7 +300,7 @@ def main(argv=None):
         if runs:
             groups = rundirs.group_runs(runs)
             envs, exps = rundirs.envs_of(groups), rundirs.exps_of(groups)
-            ref = (rundirs.group_runs(rundirs.load_reference(args.reference, args.envs,
+            ref = (rundirs.group_runs(rundirs.load_reference(args.reference, rundirs.reference_tasks(runs),
                                                              args.against or args.algos))
                    if args.reference else None)
             parts = []

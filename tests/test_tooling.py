@@ -584,6 +584,33 @@ def test_table_at_steps_against_a_reference(synthetic, tmp_path):
     assert code == 1 and "no reference file" in err
 
 
+def test_a_legacyinertia_task_is_compared_with_the_authors_runs_of_the_task(tmp_path, monkeypatch):
+    """walker-stand-legacyinertia (envs.py: MuJoCo < 2.1.2 inertia) is compared, in the table and
+    the plot, with the reference runs of walker-stand, and labelled as the legacy variant."""
+    ref = write_reference(tmp_path / "ref.csv")
+    ours = [700.0, 760.0]
+    for seed, v in enumerate(ours):
+        write_run(tmp_path / "runs", "walker-stand-legacyinertia", "sarc", seed, [10.0, v])
+    assert rundirs.env_label("walker-stand-legacyinertia") == "Walker-Stand (legacy inertia)"
+    assert rundirs.reference_task("walker-stand-legacyinertia") == "walker-stand"
+    assert rundirs.reference_task("HopperBulletEnv-v0") == "HopperBulletEnv-v0"
+    out = run_table(tmp_path / "runs", "--step", "8000", "--reference", ref,
+                    "--envs", "walker-stand-legacyinertia")
+    row = md_cells(md_row(out.split("ours against the reference")[1], "Walker-Stand (legacy inertia)"))
+    p = scipy_stats.ttest_ind(ours, REF_AT_8000, equal_var=False).pvalue
+    assert row == ["Walker-Stand (legacy inertia)", "SARC", "730.0 ± 42.4 (2)", "850.0 ± 50.0 (3)", "-120.0", f"{p:.3f}"]
+    drawn = []
+    real = matplotlib.axes.Axes.plot
+
+    def record(self, x, y, *a, **k):
+        drawn.append((k.get("label"), k.get("linestyle")))
+        return real(self, x, y, *a, **k)
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", record)
+    code, _, err = call(plot.main, tmp_path / "runs", "--reference", ref, "--out", tmp_path / "f.png")
+    assert code == 0, err
+    assert drawn == [("SARC (n=2)", "-"), ("SARC, authors (n=3)", "--")]
+
+
 def test_table_digits_for_small_metrics(tmp_path):
     """--digits: alpha-sized numbers (0.0063) are not printed as 0.0."""
     for seed, v in enumerate([0.0061, 0.0065]):
