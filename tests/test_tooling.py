@@ -6,6 +6,7 @@ import contextlib
 import io
 import math
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -639,6 +640,34 @@ def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, 
     assert theirs[0][2] == "--" and theirs[0][3] == [4000, 8000]  # cut at our last step
     assert theirs[0][4][1] == pytest.approx(850.0)
     assert not any(d[1] and "SAC, authors" in d[1] for d in drawn)  # no SAC reference for walker-stand
+
+
+def test_results_page_shows_the_commands_that_make_its_figures_and_tables():
+    """docs/results.md shows every command of scripts/study_figures.sh (table.py without its
+    --out), each table it fills in is written by one of them, and each figure it shows is drawn by
+    one of them and committed."""
+    script = (SCRIPTS / "study_figures.sh").read_text().replace("\\\n", " ")
+    page = (ROOT / "docs" / "results.md").read_text()
+    flat = " ".join(page.split())
+    variables = dict(re.findall(r"^(\w+)=(\S+)$", script, flags=re.M))
+    commands_, outs = [], set()
+    for line in script.splitlines():
+        line = " ".join(line.split())
+        if not line.startswith("python scripts/"):
+            continue
+        for k, v in variables.items():
+            line = line.replace(f"${k}", v)
+        out = flag(shlex.split(line), "--out")
+        outs.add(out)
+        commands_.append(re.sub(r" --out \S+", "", line) if "table.py" in line else line)
+    assert len(commands_) > 10
+    missing = [c for c in commands_ if c not in flat]
+    assert not missing, f"docs/results.md does not show: {missing}"
+    tables = re.findall(r"<!-- table: (\S+) -->", page)
+    assert tables and not set(tables) - outs, set(tables) - outs
+    figures = ["docs/" + f for f in re.findall(r"!\[[^]]*\]\((results/[^)]+\.png)\)", page)]
+    assert figures and not set(figures) - outs, set(figures) - outs
+    assert all((ROOT / f).is_file() for f in figures)
 
 
 # ---- plot.py ---------------------------------------------------------------------------------
