@@ -144,7 +144,8 @@ def main(argv=None):
                       f"{' matching the --envs/--algos given' if args.envs or args.algos else ''}\n")
         out = args.out or os.path.join(args.logdirs[0], args.metric)
         base, ext = os.path.splitext(out)
-        ref = rundirs.group_runs(rundirs.load_reference(args.reference, rundirs.reference_tasks(runs), args.algos)) if args.reference else None
+        ref = (rundirs.group_runs(rundirs.load_reference(args.reference, rundirs.reference_tasks(runs), args.algos))
+               if args.reference else None)
         paths = plot(rundirs.group_runs(runs), args.metric, base if ext.lower() in (".png", ".pdf") else out,
                      args.cols, args.logy, args.title, ref)
     except (KeyError, FileNotFoundError) as e:

@@ -2,8 +2,9 @@
 # run_one.sh LIST INDEX: execute run INDEX (0-based line) of a sweep run list (see lib.sh).
 #
 # Used by sweep.sh (one per worker) and by the Slurm job array (one per array task). Skips a
-# complete run (final_model.pt; copied to --results first if it is not there yet), resumes one with a checkpoint (--resume), moves a directory
-# without a checkpoint aside to DIR.stale-TIMESTAMP and starts afresh. The run's output is
+# complete run (final_model.pt; copied to --results first if it is not there yet), resumes one
+# with a checkpoint (--resume), moves a directory without a checkpoint aside to
+# DIR.stale-TIMESTAMP and starts afresh. The run's output is
 # appended to RUN_DIR/sweep.log. SIGTERM/SIGINT are passed on to the run, which writes a
 # checkpoint and exits 75 ("interrupted"); SIGUSR1 too, and then, inside a Slurm job, the job is
 # requeued (scontrol requeue) so that it resumes from that checkpoint. A lock (LOGDIR/.sweep-locks/NAME.lock, flock) keeps

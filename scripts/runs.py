@@ -229,13 +229,13 @@ def exp_label(exp):
     return f"{FAMILIES[fam]} {var}".strip()
 
 
+LEGACY_SUFFIX = "-legacyinertia"  # envs.LEGACY_INERTIA, not imported: plotting needs no gymnasium
+
+
 def is_dmc(env):
     """DeepMind Control Suite tasks are named domain-task (walker-walk, ball_in_cup-catch), and
     domain-task-legacyinertia for their MuJoCo < 2.1.2 inertia (envs.py)."""
-    return re.fullmatch(r"[a-z_]+-[a-z_]+(-legacyinertia)?", env) is not None
-
-
-LEGACY_SUFFIX = "-legacyinertia"
+    return re.fullmatch(rf"[a-z_]+-[a-z_]+({re.escape(LEGACY_SUFFIX)})?", env) is not None
 
 
 def reference_task(env):

@@ -585,7 +585,7 @@ def test_table_at_steps_against_a_reference(synthetic, tmp_path):
     assert code == 1 and "no reference file" in err
 
 
-def test_a_legacyinertia_task_is_compared_with_the_authors_runs_of_the_task(tmp_path, monkeypatch):
+def test_a_legacyinertia_task_is_compared_with_the_authors_runs_of_the_task(tmp_path, drawn_lines):
     """walker-stand-legacyinertia (envs.py: MuJoCo < 2.1.2 inertia) is compared, in the table and
     the plot, with the reference runs of walker-stand, and labelled as the legacy variant."""
     ref = write_reference(tmp_path / "ref.csv")
@@ -595,21 +595,16 @@ def test_a_legacyinertia_task_is_compared_with_the_authors_runs_of_the_task(tmp_
     assert rundirs.env_label("walker-stand-legacyinertia") == "Walker-Stand (legacy inertia)"
     assert rundirs.reference_task("walker-stand-legacyinertia") == "walker-stand"
     assert rundirs.reference_task("HopperBulletEnv-v0") == "HopperBulletEnv-v0"
+    import envs  # the suffix scripts/runs.py knows without importing gymnasium
+    assert rundirs.LEGACY_SUFFIX == envs.LEGACY_INERTIA
     out = run_table(tmp_path / "runs", "--step", "8000", "--reference", ref,
                     "--envs", "walker-stand-legacyinertia")
     row = md_cells(md_row(out.split("ours against the reference")[1], "Walker-Stand (legacy inertia)"))
     p = scipy_stats.ttest_ind(ours, REF_AT_8000, equal_var=False).pvalue
     assert row == ["Walker-Stand (legacy inertia)", "SARC", "730.0 ± 42.4 (2)", "850.0 ± 50.0 (3)", "-120.0", f"{p:.3f}"]
-    drawn = []
-    real = matplotlib.axes.Axes.plot
-
-    def record(self, x, y, *a, **k):
-        drawn.append((k.get("label"), k.get("linestyle")))
-        return real(self, x, y, *a, **k)
-    monkeypatch.setattr(matplotlib.axes.Axes, "plot", record)
     code, _, err = call(plot.main, tmp_path / "runs", "--reference", ref, "--out", tmp_path / "f.png")
     assert code == 0, err
-    assert drawn == [("SARC (n=2)", "-"), ("SARC, authors (n=3)", "--")]
+    assert [(d[1], d[2]) for d in drawn_lines] == [("SARC (n=2)", "-"), ("SARC, authors (n=3)", "--")]
 
 
 def test_table_digits_for_small_metrics(tmp_path):
@@ -623,7 +618,9 @@ def test_table_digits_for_small_metrics(tmp_path):
     assert code == 2 and "--digits must be between 0 and 12" in err
 
 
-def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, monkeypatch):
+@pytest.fixture
+def drawn_lines(monkeypatch):
+    """Every line plot.py draws, as (panel title, label, linestyle, x, y)."""
     drawn = []
     real = matplotlib.axes.Axes.plot
 
@@ -631,6 +628,11 @@ def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, 
         drawn.append((self.get_title(), k.get("label"), k.get("linestyle"), list(x), list(y)))
         return real(self, x, y, *a, **k)
     monkeypatch.setattr(matplotlib.axes.Axes, "plot", record)
+    return drawn
+
+
+def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, drawn_lines):
+    drawn = drawn_lines
     code, _, err = call(plot.main, synthetic, "--envs", "walker-stand", "--reference", write_reference(tmp_path / "r.csv"),
                         "--out", tmp_path / "f.png")
     assert code == 0, err
