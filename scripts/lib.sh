@@ -177,13 +177,26 @@ in_results() {
 }
 
 # save_result RUN_DIR: copy the finished run's progress.csv and config.json to --results (a
-# complete copy or none: written beside, then renamed into place).
+# complete copy or none: written beside, then renamed into place). The kept config.json leaves
+# out args.logdir, a path of the machine the run ran on: the copy's place in --results says where
+# it belongs.
 save_result() {
   local r tmp
   r=$(result_dir_of "$1")
   mkdir -p "$(dirname "$r")" && tmp=$(mktemp -d "$r.tmp.XXXXXX") || return 1
-  if ! cp "$1/progress.csv" "$1/config.json" "$tmp/"; then rm -rf "$tmp"; return 1; fi
+  if ! { cp "$1/progress.csv" "$tmp/" && strip_logdir "$1/config.json" "$tmp/config.json"; }; then
+    rm -rf "$tmp"; return 1
+  fi
   rm -rf "$r" && mv "$tmp" "$r"
+}
+
+# strip_logdir SRC DEST: SRC's config.json without args.logdir, key order and layout kept.
+strip_logdir() {
+  "$PYTHON" -c 'import json, sys
+c = json.load(open(sys.argv[1]))
+c.get("args", {}).pop("logdir", None)
+with open(sys.argv[2], "w") as f:
+    json.dump(c, f, indent=2)' "$1" "$2"
 }
 
 # run_state DIR [TOTAL_STEPS]: complete (final_model.pt, or held by --results to TOTAL_STEPS),

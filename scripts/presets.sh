@@ -13,10 +13,13 @@
 # walker-stand__sac__s0 must never pass for table1's 2M-step one.
 
 DMC_TASKS="walker-stand walker-walk finger-spin cheetah-run reacher-easy reacher-hard"
+# The paper's experiments run on the physics the authors' released curves belong to: MuJoCo
+# < 2.1.2's capsule inertia (envs.py's -legacyinertia tasks; the evidence: docs/reproduction.md).
+LEGACY_DMC_TASKS=$(for t in $DMC_TASKS; do printf '%s ' "$t-legacyinertia"; done); LEGACY_DMC_TASKS=${LEGACY_DMC_TASKS% }
 BULLET_TASKS="AntBulletEnv-v0 HalfCheetahBulletEnv-v0 HopperBulletEnv-v0 ReacherBulletEnv-v0 Walker2DBulletEnv-v0"
 PAPER_FLAGS="--total-steps 2000000"
-PRESETS="table1 pybullet delayed alpha qerror net400300 mechanism autotune fingerspin fingerspin_legacy kappa"
-STUDY_PRESETS="mechanism autotune fingerspin fingerspin_legacy kappa"  # ours, beyond the paper (DESIGN.md section 6)
+PRESETS="table1 pybullet delayed alpha qerror net400300 table1_100k mechanism autotune fingerspin fingerspin_legacy kappa"
+STUDY_PRESETS="table1_100k mechanism autotune fingerspin fingerspin_legacy kappa"  # ours, beyond the paper (DESIGN.md section 6)
 
 # preset_describe NAME: one line for --help and --list-presets.
 preset_describe() {
@@ -27,6 +30,7 @@ preset_describe() {
     alpha)     echo "SARC, SAC at alpha 0.1 and 0.4 on finger-spin, walker-stand, walker-walk (Fig. 3): 60 runs" ;;
     qerror)    echo "SARC, SAC on finger-spin, cheetah-run, walker-stand; plot q_error (Fig. 4): 30 runs" ;;
     net400300) echo "SARC, SAC with hidden sizes 400 300 on the 6 DMC and 5 PyBullet tasks (Fig. 5, Appendix B): 110 runs" ;;
+    table1_100k) echo "100k steps: Table 1 (SARC, SAC, TD3, DDPG on the 6 DMC tasks, 5 seeds) on the authors' physics: 120 runs" ;;
     mechanism) echo "100k steps: sac, sarc, sarc_kink0 (the L1 alone), sac_push2 (the push alone) on walker-stand, cheetah-run: 40 runs" ;;
     autotune)  echo "100k steps: sac and sarc with --autotune on walker-stand, cheetah-run: 20 runs" ;;
     fingerspin) echo "200k steps: sac and sarc on finger-spin: 10 runs" ;;
@@ -39,12 +43,11 @@ preset_describe() {
 # preset_envs NAME: the preset's tasks, space separated.
 preset_envs() {
   case $1 in
-    table1)    echo "$DMC_TASKS" ;;
+    table1|table1_100k) echo "$LEGACY_DMC_TASKS" ;;
     pybullet)  echo "$BULLET_TASKS" ;;
-    delayed)   echo "finger-spin cheetah-run walker-stand" ;;
-    alpha)     echo "finger-spin walker-stand walker-walk" ;;
-    qerror)    echo "finger-spin cheetah-run walker-stand" ;;
-    net400300) echo "$DMC_TASKS $BULLET_TASKS" ;;
+    delayed|qerror) echo "finger-spin-legacyinertia cheetah-run-legacyinertia walker-stand-legacyinertia" ;;
+    alpha)     echo "finger-spin-legacyinertia walker-stand-legacyinertia walker-walk-legacyinertia" ;;
+    net400300) echo "$LEGACY_DMC_TASKS $BULLET_TASKS" ;;
     mechanism|autotune) echo "walker-stand cheetah-run" ;;
     fingerspin) echo "finger-spin" ;;
     fingerspin_legacy) echo "finger-spin-legacyinertia" ;;
@@ -56,7 +59,7 @@ preset_envs() {
 # preset_variants NAME: the preset's variants, one "SCRIPT EXP_NAME [FLAGS...]" per line.
 preset_variants() {
   case $1 in
-    table1)          printf '%s\n' "sarc sarc" "sac sac" "td3 td3" "ddpg ddpg" ;;
+    table1|table1_100k) printf '%s\n' "sarc sarc" "sac sac" "td3 td3" "ddpg ddpg" ;;
     pybullet|qerror) printf '%s\n' "sarc sarc" "sac sac" ;;
     delayed)         printf '%s\n' "sarc sarc" "sac sac" "sac sac_delayed --policy-delay 2" ;;
     alpha)           printf '%s\n' "sarc sarc_alpha0.1 --alpha 0.1" "sarc sarc_alpha0.4 --alpha 0.4" \
@@ -75,6 +78,8 @@ preset_variants() {
 preset_flags() {
   case $1 in
     mechanism|autotune|kappa) echo "--total-steps 100000" ;;
+    # checkpoints every 5 epochs: a run cut off when a session ends loses at most 20k steps
+    table1_100k) echo "--total-steps 100000 --checkpoint-every 20000" ;;
     fingerspin|fingerspin_legacy) echo "--total-steps 200000" ;;
     *) echo "$PAPER_FLAGS" ;;
   esac
