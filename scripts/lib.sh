@@ -165,14 +165,28 @@ quote_cmd() { local s; s=$(printf '%q ' "$@"); echo "${s% }"; }
 # result_dir_of RUN_DIR: where --results keeps that run (RUN_DIR's path below LOGDIR, under RESULTS).
 result_dir_of() { echo "$RESULTS/${1#"$LOGDIR"/}"; }
 
-# in_results RUN_DIR [TOTAL_STEPS]: true when --results holds the run, to TOTAL_STEPS if given.
+# in_results RUN_DIR [TOTAL_STEPS]: true when --results holds the run, to TOTAL_STEPS if given,
+# or holds the run of the same name in a preset folder that stands in for RUN_DIR's
+# (preset_stand_ins: e.g. results/fingerspin_legacy's 200k-step runs for table1_100k's).
 in_results() {
-  local r last
+  local r sub
   [[ -n $RESULTS ]] || return 1
   r=$(result_dir_of "$1")
-  [[ -f $r/config.json && -f $r/progress.csv ]] || return 1
+  _result_reaches "$r" "${2-}" && return 0
+  [[ $r == "$RESULTS"/*/* ]] || return 1
+  sub=${r#"$RESULTS"/}; sub=${sub%%/*}
+  for sub in $(preset_stand_ins "$sub"); do
+    _result_reaches "$RESULTS/$sub/$(basename "$r")" "${2-}" && return 0
+  done
+  return 1
+}
+
+# _result_reaches DIR [TOTAL_STEPS]: DIR holds config.json and a progress.csv to TOTAL_STEPS.
+_result_reaches() {
+  local last
+  [[ -f $1/config.json && -f $1/progress.csv ]] || return 1
   [[ -n ${2-} ]] || return 0
-  last=$(awk -F, 'NR > 1 && $2 != "" { s = $2 } END { print s + 0 }' "$r/progress.csv")
+  last=$(awk -F, 'NR > 1 && $2 != "" { s = $2 } END { print s + 0 }' "$1/progress.csv")
   (( last >= $2 ))
 }
 

@@ -85,5 +85,14 @@ preset_flags() {
   esac
 }
 
+# preset_stand_ins SUBDIR: the study folders whose kept runs (in --results) stand in for a run of
+# the same name in SUBDIR when they reach its total steps: the same script, task, seed and flags,
+# only run longer. table1_100k's finger-spin sac and sarc are fingerspin_legacy's first 100k steps.
+preset_stand_ins() {
+  case $1 in
+    table1_100k) echo "fingerspin_legacy" ;;
+  esac
+}
+
 # preset_subdir NAME: the folder under LOGDIR (and under --results) of the preset's runs.
 preset_subdir() { if [[ " $STUDY_PRESETS " == *" $1 "* ]]; then echo "$1"; fi; }

@@ -4,6 +4,7 @@ expansion, and plot.py / table.py on synthetic run directories with known values
 real Slurm is scripts/slurm_test.sh (it starts daemons; .ci/run calls it)."""
 import contextlib
 import io
+import json
 import math
 import os
 import re
@@ -30,20 +31,22 @@ import stats  # noqa: E402
 import table  # noqa: E402
 
 DMC6 = ["walker-stand", "walker-walk", "finger-spin", "cheetah-run", "reacher-easy", "reacher-hard"]
+# The paper's experiments run on the authors' physics, MuJoCo < 2.1.2's capsule inertia (issue 21).
+OLD = [f"{t}-legacyinertia" for t in DMC6]
 BULLET5 = ["AntBulletEnv-v0", "HalfCheetahBulletEnv-v0", "HopperBulletEnv-v0", "ReacherBulletEnv-v0",
            "Walker2DBulletEnv-v0"]
 SEEDS = range(5)
 # The paper's experiments (DESIGN.md section 6), written out independently of presets.sh:
 # preset: (tasks, {exp name: (script, flags)}).
 PAPER_EXPERIMENTS = {
-    "table1": (DMC6, {"sarc": ("sarc", []), "sac": ("sac", []), "td3": ("td3", []), "ddpg": ("ddpg", [])}),
+    "table1": (OLD, {"sarc": ("sarc", []), "sac": ("sac", []), "td3": ("td3", []), "ddpg": ("ddpg", [])}),
     "pybullet": (BULLET5, {"sarc": ("sarc", []), "sac": ("sac", [])}),
-    "delayed": (["finger-spin", "cheetah-run", "walker-stand"],
+    "delayed": ([OLD[2], OLD[3], OLD[0]],
                 {"sarc": ("sarc", []), "sac": ("sac", []), "sac_delayed": ("sac", ["--policy-delay", "2"])}),
-    "alpha": (["finger-spin", "walker-stand", "walker-walk"],
+    "alpha": ([OLD[2], OLD[0], OLD[1]],
               {f"{a}_alpha{v}": (a, ["--alpha", v]) for a in ("sarc", "sac") for v in ("0.1", "0.4")}),
-    "qerror": (["finger-spin", "cheetah-run", "walker-stand"], {"sarc": ("sarc", []), "sac": ("sac", [])}),
-    "net400300": (DMC6 + BULLET5, {f"{a}_400x300": (a, ["--hidden-sizes", "400", "300"]) for a in ("sarc", "sac")}),
+    "qerror": ([OLD[2], OLD[3], OLD[0]], {"sarc": ("sarc", []), "sac": ("sac", [])}),
+    "net400300": (OLD + BULLET5, {f"{a}_400x300": (a, ["--hidden-sizes", "400", "300"]) for a in ("sarc", "sac")}),
 }
 PAPER_COUNTS = {"table1": 120, "pybullet": 50, "delayed": 45, "alpha": 60, "qerror": 30, "net400300": 110}
 
@@ -132,6 +135,7 @@ def test_preset_dry_run_expands_to_the_papers_runs(preset, fake_dir, tmp_path):
 # Our studies (issue 15, DESIGN.md section 6), written out independently of presets.sh:
 # preset: (tasks, total steps, {exp name: (script, flags)}).
 STUDIES = {
+    "table1_100k": (OLD, "100000", {a: (a, ["--checkpoint-every", "20000"]) for a in ("sarc", "sac", "td3", "ddpg")}),
     "mechanism": (["walker-stand", "cheetah-run"], "100000",
                   {"sac": ("sac", []), "sarc": ("sarc", []), "sarc_kink0": ("sarc", ["--kink-grad", "0"]),
                    "sac_push2": ("sac", ["--q-push", "2"])}),
@@ -162,6 +166,31 @@ def test_study_presets_expand_into_their_own_folder(preset, fake_dir, tmp_path):
     assert r.returncode == 0 and len(commands(r.stdout)) == 120 + len(got), r.stderr
 
 
+def test_table1_100k_is_120_runs_on_the_old_inertia_and_reuses_fingerspin_legacys_kept_runs(fake_dir, tmp_path):
+    """table1_100k: 24 cells x 5 seeds, every task with MuJoCo < 2.1.2's capsule inertia. With
+    --results, a fingerspin_legacy run kept to >= 100k steps stands for its finger-spin cell; one
+    kept to fewer steps, or a run of another preset folder, does not."""
+    r = sh("sweep.sh", "--preset", "table1_100k", "--dry-run", cwd=tmp_path, scripts_dir=fake_dir)
+    cmds = commands(r.stdout)
+    assert len(cmds) == 120 and {flag(w, "--env") for w in cmds} == set(OLD)
+    assert all(flag(w, "--checkpoint-every") == "20000" for w in cmds)
+
+    def keep(sub, name, last_step):
+        d = tmp_path / "res" / sub / name
+        d.mkdir(parents=True)
+        (d / "config.json").write_text("{}")
+        (d / "progress.csv").write_text("epoch,step,test_return\n" + "".join(
+            f"{i},{s},0\n" for i, s in enumerate(range(4000, last_step + 1, 4000), 1)))
+    keep("fingerspin_legacy", "finger-spin-legacyinertia__sarc__s0", 200000)
+    keep("fingerspin_legacy", "finger-spin-legacyinertia__sac__s1", 96000)
+    keep("fingerspin", "finger-spin-legacyinertia__sac__s2", 200000)
+    keep("table1_100k", "walker-walk-legacyinertia__td3__s3", 100000)
+    r = sh("sweep.sh", "--preset", "table1_100k", "--dry-run", "--results", "res", cwd=tmp_path, scripts_dir=fake_dir)
+    assert "120 runs: 118 to run, 2 complete" in r.stderr, r.stderr
+    skipped = {line.split("/")[-1] for line in r.stdout.splitlines() if line.startswith("# complete")}
+    assert skipped == {"finger-spin-legacyinertia__sarc__s0", "walker-walk-legacyinertia__td3__s3"}
+
+
 def test_sweep_results_keeps_finished_runs_and_skips_them(fake_dir, tmp_path):
     """--results: a finished run's progress.csv and config.json are copied there; a run held there
     to its last step is skipped whatever --logdir holds (a fresh machine, a new session); one held
@@ -175,6 +204,9 @@ def test_sweep_results_keeps_finished_runs_and_skips_them(fake_dir, tmp_path):
         assert sorted(p.name for p in kept.iterdir()) == ["config.json", "progress.csv"]
         run = tmp_path / "runs" / "fingerspin" / f"finger-spin__{exp}__s0"
         assert (kept / "progress.csv").read_text() == (run / "progress.csv").read_text()
+        # the kept config names no path of this machine: all but args.logdir as the run wrote it
+        ran, copy = json.loads((run / "config.json").read_text()), json.loads((kept / "config.json").read_text())
+        assert ran["args"].pop("logdir") == "runs/fingerspin" and copy == ran
     shutil.rmtree(tmp_path / "runs")  # as on a new machine: only the results are there
     r = sh("sweep.sh", *args, cwd=tmp_path, scripts_dir=fake_dir)
     assert r.returncode == 0 and "0 done, 2 skipped (complete)" in r.stdout, r.stdout
