@@ -50,3 +50,33 @@ def normalise(values, lo, hi):
     """Scale values so that lo -> 0 and hi -> 1 (all 0 when hi == lo)."""
     values = np.asarray(values, float)
     return np.zeros_like(values) if hi == lo else (values - lo) / (hi - lo)
+
+
+def holm(pvalues):
+    """Holm's step-down adjustment of many p-values for the family-wise error rate: the i-th
+    smallest of m becomes max over j <= i of min(1, (m - j + 1) * p_(j)). NaNs (no test made)
+    stay NaN and do not count in m."""
+    p = np.asarray(pvalues, float)
+    out = np.full(p.shape, np.nan)
+    ok = np.flatnonzero(np.isfinite(p))
+    order = ok[np.argsort(p[ok], kind="stable")]
+    m = len(order)
+    out[order] = np.minimum(1.0, np.maximum.accumulate((m - np.arange(m)) * p[order]))
+    return out
+
+
+def prob_improvement(x_per_task, y_per_task, n_boot=N_BOOT, conf=0.95, seed=0):
+    """P(X > Y) as rliable defines it (Agarwal et al. 2021): the mean over tasks of the chance that
+    a run of X beats a run of Y on that task (Mann-Whitney: every pair of seeds, ties count half),
+    with a stratified bootstrap interval (the runs of X and of Y resampled within each task).
+    x_per_task, y_per_task: lists of 1-D score arrays, one per task, in the same task order."""
+    def per_task(x, y):  # x: (..., n), y: (..., k) -> (...)
+        d = x[..., :, None] - y[..., None, :]
+        return ((d > 0) + 0.5 * (d == 0)).mean(axis=(-2, -1))
+    xs, ys = [np.asarray(x, float) for x in x_per_task], [np.asarray(y, float) for y in y_per_task]
+    point = float(np.mean([per_task(x, y) for x, y in zip(xs, ys)]))
+    rng = np.random.default_rng(seed)
+    boot = np.mean([per_task(x[rng.integers(0, len(x), (n_boot, len(x)))], y[rng.integers(0, len(y), (n_boot, len(y)))])
+                    for x, y in zip(xs, ys)], axis=0)
+    lo, hi = np.percentile(boot, [50 * (1 - conf), 50 * (1 + conf)])
+    return point, float(lo), float(hi)

@@ -170,3 +170,35 @@ def test_finger_spin_legacyinertia_is_finger_spin_with_lighter_capsules():
         assert o.shape == (9,) and r in (0.0, 1.0)
         env.close()
     assert spaces["finger-spin"] == spaces["finger-spin-legacyinertia"]
+
+
+def test_legacy_cheetah_keeps_its_total_mass_of_14():
+    """cheetah.xml scales its masses to settotalmass="14" (deprecated in today's MuJoCo, which warns
+    of it, but still applied): the old inertia moves mass between the bodies, not in or out."""
+    bodies = {}
+    for env_id in ("cheetah-run", "cheetah-run-legacyinertia"):
+        env = envs.make_env(env_id, seed=0)
+        model = env.unwrapped._env.physics.model
+        assert model.body_mass.sum() == pytest.approx(14.0, rel=1e-9)
+        bodies[env_id] = model.body_mass.copy()
+        env.close()
+    assert not np.allclose(bodies["cheetah-run"], bodies["cheetah-run-legacyinertia"], rtol=1e-3)
+
+
+@pytest.mark.parametrize("task", ["walker-stand", "walker-walk", "finger-spin", "cheetah-run", "reacher-easy",
+                                  "reacher-hard"])
+def test_every_table1_task_builds_on_the_old_inertia(task):
+    """Each of the paper's six DMC tasks has a -legacyinertia twin with the same spaces and other
+    body inertias (every one of them has capsules), which steps."""
+    made = {}
+    for env_id in (task, task + envs.LEGACY_INERTIA):
+        env = envs.make_env(env_id, seed=0)
+        model = env.unwrapped._env.physics.model
+        made[env_id] = (env.observation_space, env.action_space, model.body_inertia.copy())
+        o, _ = env.reset(seed=0)
+        o, r, *_ = env.step(env.action_space.sample())
+        assert o.shape == env.observation_space.shape and np.isfinite(r)
+        env.close()
+    (obs, act, new), (obs_old, act_old, old) = made.values()
+    assert (obs, act) == (obs_old, act_old)
+    assert not np.allclose(new, old, rtol=1e-3)

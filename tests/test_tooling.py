@@ -542,6 +542,25 @@ def test_welch_bootstrap_iqm():
     assert point == pytest.approx(0.55) and lo < point < hi
 
 
+def test_holm_adjustment_by_hand():
+    """p = (0.01, 0.04, 0.03, 0.005), m = 4: sorted 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1 is
+    0.02, 0.03, 0.06, 0.04, made non-decreasing: 0.02, 0.03, 0.06, 0.06; a NaN is no test."""
+    adj = stats.holm([0.01, 0.04, np.nan, 0.03, 0.005])
+    np.testing.assert_allclose(adj, [0.03, 0.06, np.nan, 0.06, 0.02])
+    np.testing.assert_allclose(stats.holm([0.5, 0.9]), [1.0, 1.0])  # capped at 1
+    assert stats.holm([]).shape == (0,)
+
+
+def test_probability_of_improvement_by_hand():
+    """Task 1: X (3, 5) against Y (1, 4): pairs 3>1, 3<4, 5>1, 5>4 give 3/4. Task 2: X (2, 2)
+    against Y (2, 1): 2=2 (half), 2>1, 2=2, 2>1 give 3/4 too; task 3: X (0) against Y (7): 0.
+    P(X > Y) = (0.75 + 0.75 + 0) / 3 = 0.5."""
+    point, lo, hi = stats.prob_improvement([[3, 5], [2, 2], [0]], [[1, 4], [2, 1], [7]], n_boot=2000)
+    assert point == pytest.approx(0.5) and 0 <= lo <= point <= hi <= 1
+    assert lo < hi  # resampling the seeds of tasks 1 and 2 moves it
+    assert stats.prob_improvement([[1, 2]], [[1, 2]])[0] == pytest.approx(0.5)  # like against like
+
+
 def test_table_stats(synthetic):
     out = run_table(synthetic, "--stats", "--bootstrap", "2000")
     ws = md_cells(md_row(out.split("SARC vs SAC")[1], "Walker-Stand"))
