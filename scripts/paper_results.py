@@ -28,5 +28,6 @@ BOLD = {
 
 
 def paper_value(env, exp):
-    """The paper's number for this task and exp name (plain sarc/sac/td3/ddpg only), or None."""
-    return PAPER.get(env, {}).get(exp)
+    """The paper's number for this task (its -legacyinertia twin included: the paper's runs are on
+    that physics) and exp name (plain sarc/sac/td3/ddpg only), or None."""
+    return PAPER.get(env.removesuffix("-legacyinertia"), {}).get(exp)

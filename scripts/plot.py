@@ -11,7 +11,7 @@ of one algorithm (alpha, 400x300) share its colour in another line style and sha
 
 --reference FILE overlays the authors' released curves (dashed, the same colour as ours) for every
 exp name they have (sac, sarc, td3, ddpg), over the steps our runs cover; with --metric qf_values
-their critic 1's mean Q (mean_q1) is drawn.
+their critic 1's mean Q (mean_q1) is drawn. --max-step S draws every run up to step S only.
 """
 import argparse
 import math
@@ -134,11 +134,14 @@ def main(argv=None):
     p.add_argument("--cols", type=int, default=3, help="panels per row")
     p.add_argument("--logy", action="store_true", help="logarithmic y axis (useful for q_error)")
     p.add_argument("--title", help="figure title")
+    p.add_argument("--max-step", type=int, metavar="S", help="draw only the epochs up to step S")
     p.add_argument("--reference", metavar="FILE", help="overlay the curves of a reference file, e.g. "
                    "results/reference/authors_curves.csv (the authors' released runs)")
     args = p.parse_args(argv)
     try:
         runs = rundirs.load_runs(args.logdirs, args.envs, args.algos)
+        if args.max_step is not None:
+            runs = [r for r in rundirs.upto(runs, args.max_step) if len(r.steps)]
         if not runs:
             p.exit(1, f"plot.py: no runs with a progress.csv under {' '.join(args.logdirs)}"
                       f"{' matching the --envs/--algos given' if args.envs or args.algos else ''}\n")

@@ -146,6 +146,11 @@ def load_reference(path, envs=None, exps=None):
     return runs
 
 
+def upto(runs, max_step):
+    """The runs with only their epochs at steps <= max_step (a 200k-step run drawn to 100k)."""
+    return [Run(r.env, r.exp, r.seed, r.path, {k: v[r.steps <= max_step] for k, v in r.data.items()}) for r in runs]
+
+
 def values_at(runs, metric, step):
     """(values, runs that have step): each run's metric at exactly that step."""
     out, have = [], []
@@ -261,7 +266,9 @@ def env_label(env):
 
 
 def env_key(env):
-    return (TASK_ORDER.index(env), "") if env in TASK_ORDER else (len(TASK_ORDER), env)
+    """Table 1's order; a -legacyinertia task right after the task itself."""
+    base = reference_task(env)
+    return (TASK_ORDER.index(base), env) if base in TASK_ORDER else (len(TASK_ORDER), env)
 
 
 def exp_key(exp):

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# study_figures.sh: regenerate docs/results/ (the figures and tables of docs/results.md) from the
-# runs kept in results/ and the authors' curves in results/reference/. Each line is one of the
-# commands docs/results.md shows under its figure or table.
+# study_figures.sh: regenerate docs/results/ and docs/reproduction/ (the figures and tables of
+# docs/results.md and docs/reproduction.md) from the runs kept in results/ and the authors' curves
+# and actors in results/reference/. Each line is one of the commands the page of its output shows
+# under its figure or table.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REF=results/reference/authors_curves.csv
@@ -51,15 +52,38 @@ if [[ -d results/fingerspin_legacy ]]; then
   python scripts/table.py results/fingerspin results/fingerspin_legacy --metric qf_values --step 100000 200000 \
       --reference $REF --against sac sarc --out $OUT/fingerspin_legacy_mean_q.md
 fi
-# Put each table into docs/results.md, between its markers <!-- table: FILE --> and <!-- end table -->.
+# docs/reproduction.md: Table 1 at 100k steps on the authors' physics, against their runs
+RP=docs/reproduction
+T=results/table1_100k
+FL=results/fingerspin_legacy
+mkdir -p "$RP"
+if [[ -d $T ]]; then
+  python scripts/plot.py $T $FL --algos sac sarc td3 ddpg --reference $REF --max-step 100000 --out $RP/table1_100k.png
+  python scripts/plot.py $T $FL --algos sac sarc td3 ddpg --metric qf_values --reference $REF --max-step 100000 \
+      --out $RP/table1_100k_mean_q.png
+  python scripts/board.py $T $FL --algos sac sarc td3 ddpg --reference $REF --step 40000 100000 --out $RP/board_return.md
+  python scripts/board.py $T $FL --algos sac sarc td3 ddpg --metric qf_values --reference $REF --step 40000 100000 \
+      --no-ranking --out $RP/board_mean_q.md
+  # the first epochs of td3 and ddpg: mean Q and critic loss, ours and theirs
+  python scripts/table.py $T --algos td3 ddpg --metric qf_values --step 4000 8000 20000 --reference $REF --digits 2 \
+      --out $RP/early_mean_q.md
+  python scripts/table.py $T --algos td3 ddpg --metric qf_loss --step 4000 8000 20000 --reference $REF --digits 4 \
+      --out $RP/early_qf_loss.md
+  # sac and sarc on today's physics (results/mechanism, results/fingerspin) beside the old inertia
+  python scripts/table.py results/mechanism results/fingerspin $T $FL --algos sac sarc \
+      --envs 'walker-stand*' 'cheetah-run*' 'finger-spin*' --step 40000 100000 --reference $REF --out $RP/physics.md
+fi
+# their final actors on both physics, beside the return they logged
+python scripts/authors_actors.py --jobs 2 --out $RP/actors.md --per-actor $RP/actors_each.md
+# Put each table into its page (docs/results.md, docs/reproduction.md), between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'
 import re
-page = "docs/results.md"
-text = open(page).read()
 def fill(m):
     body = open(m.group(1)).read().strip()
     return f"{m.group(0).split('-->')[0]}-->\n{body}\n<!-- end table -->"
-new = re.sub(r"<!-- table: (\S+) -->.*?<!-- end table -->", fill, text, flags=re.S)
-open(page, "w").write(new)
-print(f"{page}: {len(re.findall(r'<!-- table: ', new))} tables filled in")
+for page in ("docs/results.md", "docs/reproduction.md"):
+    text = open(page).read()
+    new = re.sub(r"<!-- table: (\S+) -->.*?<!-- end table -->", fill, text, flags=re.S)
+    open(page, "w").write(new)
+    print(f"{page}: {len(re.findall(r'<!-- table: ', new))} tables filled in")
 PY

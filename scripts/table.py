@@ -154,7 +154,7 @@ def results_table(cells, envs, exps, out, metric, paper, final=True):
             if e in paper_cols:
                 v = paper_results.paper_value(env, e)
                 s = fmt_num(v, 2)
-                row.append(out.bold(s) if v is not None and e in paper_results.BOLD.get(env, ()) else s)
+                row.append(out.bold(s) if v is not None and e in paper_results.BOLD.get(rundirs.reference_task(env), ()) else s)
         rows.append(row)
     all_steps = np.concatenate([c.steps for c in cells.values()])
     at = (f"at step {int(all_steps[0]):,}" if all_steps.min() == all_steps.max()

@@ -136,6 +136,7 @@ def test_preset_dry_run_expands_to_the_papers_runs(preset, fake_dir, tmp_path):
 # preset: (tasks, total steps, {exp name: (script, flags)}).
 STUDIES = {
     "table1_100k": (OLD, "100000", {a: (a, ["--checkpoint-every", "20000"]) for a in ("sarc", "sac", "td3", "ddpg")}),
+    "autotune6": (OLD, "100000", {f"{a}_autotune": (a, ["--autotune", "--checkpoint-every", "20000"]) for a in ("sac", "sarc")}),
     "mechanism": (["walker-stand", "cheetah-run"], "100000",
                   {"sac": ("sac", []), "sarc": ("sarc", []), "sarc_kink0": ("sarc", ["--kink-grad", "0"]),
                    "sac_push2": ("sac", ["--q-push", "2"])}),
@@ -656,6 +657,15 @@ def test_a_legacyinertia_task_is_compared_with_the_authors_runs_of_the_task(tmp_
     code, _, err = call(plot.main, tmp_path / "runs", "--reference", ref, "--out", tmp_path / "f.png")
     assert code == 0, err
     assert [(d[1], d[2]) for d in drawn_lines] == [("SARC (n=2)", "-"), ("SARC, authors (n=3)", "--")]
+    # the paper's number is the task's; the legacy twin sorts right after the task itself
+    out = run_table(tmp_path / "runs", "--paper")
+    assert md_cells(md_row(out, "Walker-Stand (legacy inertia)"))[2] == "**970.80**"
+    order = ["walker-stand", "walker-stand-legacyinertia", "walker-walk", "reacher-hard-legacyinertia", "Pendulum-v1"]
+    assert sorted(order[::-1], key=rundirs.env_key) == order
+    drawn_lines.clear()
+    code, _, err = call(plot.main, tmp_path / "runs", "--reference", ref, "--max-step", "4000", "--out", tmp_path / "g.png")
+    assert code == 0, err
+    assert [d[3] for d in drawn_lines] == [[4000], [4000]]  # ours and theirs drawn to step 4000 only
 
 
 def test_table_digits_for_small_metrics(tmp_path):
@@ -695,13 +705,15 @@ def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, 
     assert not any(d[1] and "SAC, authors" in d[1] for d in drawn)  # no SAC reference for walker-stand
 
 
-def test_results_page_shows_the_commands_that_make_its_figures_and_tables():
-    """docs/results.md shows every command of scripts/study_figures.sh (table.py without its
-    --out), each table it fills in is written by one of them, and each figure it shows is drawn by
-    one of them and committed."""
+@pytest.mark.parametrize("page, folder", [("results.md", "results"), ("reproduction.md", "reproduction")])
+def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, folder):
+    """Each page (docs/results.md, docs/reproduction.md) shows every command of
+    scripts/study_figures.sh that writes into its folder (docs/results/, docs/reproduction/; the
+    tables' commands without their --out and --per-actor), each table it fills in is written by
+    one of them, and each figure it shows is drawn by one of them and committed."""
     script = (SCRIPTS / "study_figures.sh").read_text().replace("\\\n", " ")
-    page = (ROOT / "docs" / "results.md").read_text()
-    flat = " ".join(page.split())
+    text = (ROOT / "docs" / page).read_text()
+    flat = " ".join(text.split())
     variables = dict(re.findall(r"^(\w+)=(\S+)$", script, flags=re.M))
     commands_, outs = [], set()
     for line in script.splitlines():
@@ -710,15 +722,19 @@ def test_results_page_shows_the_commands_that_make_its_figures_and_tables():
             continue
         for k, v in variables.items():
             line = line.replace(f"${k}", v)
-        out = flag(shlex.split(line), "--out")
-        outs.add(out)
-        commands_.append(re.sub(r" --out \S+", "", line) if "table.py" in line else line)
-    assert len(commands_) > 10
+        words = shlex.split(line)
+        if not flag(words, "--out").startswith(f"docs/{folder}/"):
+            continue
+        outs.add(flag(words, "--out"))
+        if "--per-actor" in words:
+            outs.add(flag(words, "--per-actor"))
+        commands_.append(line if "plot.py" in line else re.sub(r" --(out|per-actor) \S+", "", line))
+    assert len(commands_) > 5
     missing = [c for c in commands_ if c not in flat]
-    assert not missing, f"docs/results.md does not show: {missing}"
-    tables = re.findall(r"<!-- table: (\S+) -->", page)
+    assert not missing, f"docs/{page} does not show: {missing}"
+    tables = re.findall(r"<!-- table: (\S+) -->", text)
     assert tables and not set(tables) - outs, set(tables) - outs
-    figures = ["docs/" + f for f in re.findall(r"!\[[^]]*\]\((results/[^)]+\.png)\)", page)]
+    figures = ["docs/" + f for f in re.findall(rf"!\[[^]]*\]\(({folder}/[^)]+\.png)\)", text)]
     assert figures and not set(figures) - outs, set(figures) - outs
     assert all((ROOT / f).is_file() for f in figures)
 

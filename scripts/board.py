@@ -1,0 +1,174 @@
+"""The scoreboard of a reproduction: every cell (task x algorithm) of our runs against the
+reference runs of the same task and algorithm (the authors'), at the given steps, with Welch's
+t-test and that p adjusted for all the tests on the board (Holm's method); then, per task, the
+ranking of the algorithms, ours beside theirs.
+
+    python scripts/board.py results/table1_100k results/fingerspin_legacy --algos sac sarc td3 ddpg \\
+        --reference results/reference/authors_curves.csv --step 40000 100000
+    python scripts/board.py ... --metric qf_values      # mean Q (theirs: critic 1, see docs/reproduction.md)
+
+A cell differs only where its adjusted p < 0.05 (bold). A cell whose groups both have zero
+variance (e.g. every return 0) gets no test: it is shown, and not counted among the tests.
+`--no-ranking` leaves the ranking out (e.g. for mean Q). Runs of another
+folder that stand in for a cell (fingerspin_legacy's 200k-step runs for table1_100k's finger-spin
+cells) are listed under the board with what their configs share.
+"""
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+import runs as rundirs
+import stats
+from table import Markdown, fmt_num, fmt_p, summarise
+
+ALPHA = 0.05
+
+
+def cell_text(c):
+    return f"{fmt_num(c.mean)} ± {fmt_num(c.std)} ({c.n})"
+
+
+def board(groups, ref, metric, steps):
+    """(rows, tests made, cells that differ): one row per (task, algorithm) our runs and the
+    reference both have; per step our cell, theirs, p and Holm's p over every test of the board."""
+    keys = [(env, exp) for env, exp in groups if (rundirs.reference_task(env), exp) in ref]
+    cells = {s: (summarise(groups, metric, s), summarise(ref, metric, s)) for s in steps}
+    tests = []  # (key, step, p)
+    for key in keys:
+        for s in steps:
+            ours, theirs = cells[s][0].get(key), cells[s][1].get((rundirs.reference_task(key[0]), key[1]))
+            p = stats.welch(ours.values, theirs.values)[1] if ours is not None and theirs is not None else np.nan
+            tests.append((key, s, p))
+    adjusted = stats.holm([p for *_, p in tests])
+    adj = {(key, s): (p, a) for (key, s, p), a in zip(tests, adjusted)}
+    rows, differ = [], set()
+    for key in keys:
+        env, exp = key
+        row = [rundirs.env_label(env), rundirs.exp_label(exp)]
+        for s in steps:
+            ours, theirs = cells[s][0].get(key), cells[s][1].get((rundirs.reference_task(env), exp))
+            p, a = adj[(key, s)]
+            hit = np.isfinite(a) and a < ALPHA
+            if hit:
+                differ.add((key, s))
+            row += ["–" if ours is None else cell_text(ours), "–" if theirs is None else cell_text(theirs),
+                    fmt_p(p), f"**{fmt_p(a)}**" if hit else fmt_p(a)]
+        rows.append(row)
+    return rows, int(np.isfinite(adjusted).sum()), differ
+
+
+def ranking(groups, ref, metric, step):
+    """One row per task: the algorithms by mean at step, best first, ours and theirs."""
+    ours, theirs = summarise(groups, metric, step), summarise(ref, metric, step)
+    rows = []
+    for env in rundirs.envs_of(groups):
+        exps = [e for e in rundirs.exps_of(groups) if (env, e) in ours and (rundirs.reference_task(env), e) in theirs]
+        if not exps:
+            continue
+
+        def order(cells, task):
+            ranked = sorted(exps, key=lambda e: -cells[(task, e)].mean)
+            return " > ".join(f"{rundirs.exp_label(e)} {fmt_num(cells[(task, e)].mean)}" for e in ranked)
+        a, b = order(ours, env), order(theirs, rundirs.reference_task(env))
+        same = [e for e in sorted(exps, key=lambda e: -ours[(env, e)].mean)] == \
+               [e for e in sorted(exps, key=lambda e: -theirs[(rundirs.reference_task(env), e)].mean)]
+        rows.append([rundirs.env_label(env), a, b, "yes" if same else "no"])
+    return rows
+
+
+def stand_ins(runs, first):
+    """Lines naming the runs that come from another folder than the first, each with the settings
+    (config.json args, minus the ones a resume may change and the task and seed) it shares or not
+    with the runs of the same algorithm in the first folder."""
+    from runlib import RESUMABLE_FLAGS  # lazily: runlib imports torch
+
+    def settings(run):
+        path = os.path.join(run.path, "config.json")
+        if not os.path.isfile(path):
+            return None
+        args = json.load(open(path))["args"]
+        return {k: v for k, v in args.items() if k not in RESUMABLE_FLAGS | {"env", "seed"}}
+    base = os.path.abspath(first)
+    inside = [os.path.abspath(r.path).startswith(base + os.sep) for r in runs]
+    home = {}
+    for r, ok in zip(runs, inside):
+        if ok:
+            home.setdefault(r.exp, settings(r))
+    found = {}  # (folder, env, exp, steps, verdict): seeds
+    for r, ok in zip(runs, inside):
+        if ok:
+            continue
+        mine, theirs = settings(r), home.get(r.exp)
+        if theirs is None or mine is None:
+            verdict = f"no {r.exp} run in {first} to compare settings with"
+        elif mine == theirs:
+            verdict = (f"config.json args as {first}'s {r.exp} runs but for the task, seed, and total steps "
+                       "(and the flags a resume may change)")
+        else:
+            verdict = "**settings differ: " + ", ".join(sorted(k for k in set(mine) | set(theirs)
+                                                                if mine.get(k) != theirs.get(k))) + "**"
+        key = (os.path.relpath(os.path.dirname(r.path)), r.env, r.exp, int(r.steps[-1]), verdict)
+        found.setdefault(key, []).append(r.seed)
+    return [f"- `{folder}/{env}__{exp}__s{{{','.join(map(str, seeds))}}}` ({steps:,} steps): {verdict}"
+            for (folder, env, exp, steps, verdict), seeds in found.items()]
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("logdirs", nargs="+", metavar="LOGDIR", help="folders holding run directories; runs in a "
+                   "later folder that are not in the first are listed as stand-ins")
+    p.add_argument("--reference", required=True, metavar="FILE", help="reference runs, e.g. "
+                   "results/reference/authors_curves.csv")
+    p.add_argument("--envs", nargs="+", help="tasks (glob patterns; default: all found)")
+    p.add_argument("--algos", nargs="+", help="exp names (glob patterns; default: all found)")
+    p.add_argument("--metric", default="test_return", help="progress.csv column (qf_values: mean Q)")
+    p.add_argument("--step", type=int, nargs="+", default=[40000, 100000], metavar="S", help="steps of the board")
+    p.add_argument("--rank-step", type=int, help="step of the ranking (default: the last --step)")
+    p.add_argument("--no-ranking", action="store_true", help="leave out the ranking table")
+    p.add_argument("--out", help="write to this file instead of stdout")
+    args = p.parse_args(argv)
+    out = Markdown()
+    try:
+        runs = rundirs.load_runs(args.logdirs, args.envs, args.algos)
+        if not runs:
+            p.exit(1, f"board.py: no runs with a progress.csv under {' '.join(args.logdirs)}\n")
+        groups = rundirs.group_runs(runs)
+        ref = rundirs.group_runs(rundirs.load_reference(args.reference, rundirs.reference_tasks(runs), args.algos))
+        rows, n_tests, differ = board(groups, ref, args.metric, args.step)
+        rank_step = args.rank_step or args.step[-1]
+        ranks = ranking(groups, ref, args.metric, rank_step)
+    except (KeyError, FileNotFoundError) as e:
+        p.exit(1, f"board.py: {e.args[0]}\n")
+    if not rows:
+        p.exit(1, "board.py: no task and algorithm has runs both here and in the reference file\n")
+    header = ["Task", "Algorithm"]
+    for s in args.step:
+        k = f"{s // 1000}k" if s % 1000 == 0 else f"{s:,}"
+        header += [f"{k} ours", f"{k} authors'", f"{k} p", f"{k} p (Holm)"]
+    cells = len(rows) * len(args.step)
+    verdict = (f"{len(differ)} of {cells} cells differ from the authors' (Holm-adjusted p < {ALPHA} over the "
+               f"{n_tests} tests made; {cells - n_tests} cells without a test: both groups without variance).")
+    parts = [out.table(f"{args.metric}: ours against the authors', mean ± std (n seeds), Welch's t-test, p adjusted "
+                       f"for all {n_tests} tests of this board (Holm)", header, rows, [verdict])]
+    lines = stand_ins(runs, args.logdirs[0])
+    if lines:
+        parts.append("Runs from another folder standing in for their cells:\n\n" + "\n".join(lines))
+    if not args.no_ranking:
+        parts.append(out.table(f"{args.metric} at step {rank_step:,}: the algorithms of each task by mean, best first",
+                               ["Task", "ours", "authors'", "same order"], ranks))
+    text = "\n\n".join(parts)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+        print(args.out)
+    else:
+        sys.stdout.write(text + "\n")
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    main()
