@@ -27,6 +27,7 @@ import ctypes.util
 import difflib
 import os
 import sys
+import warnings
 
 # dm_control picks an OpenGL backend when it is imported; without a display the default (GLFW)
 # prints X11 warnings. Use EGL (headless; renders videos without a display) where it exists, else
@@ -106,7 +107,9 @@ def legacy_capsule_model(xml, assets=None):
             u = (b - a) / np.linalg.norm(b - a)
             g.fromto = [*(a - u * r / 2), *(b + u * r / 2)]
         g.type = mujoco.mjtGeom.mjGEOM_CYLINDER
-    return spec.compile()
+    with warnings.catch_warnings():  # cheetah's settotalmass: dm_control's own load has just warned of it
+        warnings.filterwarnings("ignore", message=".*settotalmass.*is deprecated")
+        return spec.compile()
 
 
 def set_legacy_capsule_inertia(physics, domain):

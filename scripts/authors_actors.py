@@ -15,7 +15,9 @@ Dict space, alphabetical (height, orientations, velocity). `their_order` builds 
 from the task's observation spec and checks it against the layout the index records.
 
 Output: a table per task and algorithm (mean ± std over the seeds of: the logged return, the
-return here on today's physics, on the old inertia), and with --per-actor one row per actor.
+return here on today's physics, on the old inertia; in how many seeds the old inertia's return is
+nearer the logged one; old minus today, paired over seeds, with its t-test), and with --per-actor
+one row per actor.
 """
 import argparse
 import csv
@@ -31,7 +33,8 @@ sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 import envs  # noqa: E402
 import runs as rundirs  # noqa: E402
-from table import Markdown, fmt_num  # noqa: E402
+import stats  # noqa: E402
+from table import Markdown, fmt_num, fmt_p  # noqa: E402
 
 ACTORS = os.path.join(ROOT, "results", "reference", "authors_actors")
 PHYSICS = {"today": "", "legacy": envs.LEGACY_INERTIA}  # the env id's suffix of each physics
@@ -136,11 +139,12 @@ def tables(rows, means, episodes, env_seed):
         def ms(v):
             m, s = rundirs.mean_std(v)
             return f"{fmt_num(m)} ± {fmt_num(s)}"
+        diff, p = stats.paired(legacy, today)
         summary.append([rundirs.env_label(task), rundirs.exp_label(algo), str(len(rs)), ms(logged), ms(today),
-                        ms(legacy), f"{closer} / {len(rs)}"])
+                        ms(legacy), f"{closer} / {len(rs)}", f"{fmt_num(diff)} ({fmt_p(p)})"])
     head = out.table(f"The authors' final actors in our tasks: test return, mean ± std over seeds ({how})",
                      ["Task", "Algorithm", "seeds", "logged", "today's physics", "old inertia",
-                      "old inertia closer to logged"], summary)
+                      "old inertia closer to logged", "old − today (paired t, p)"], summary)
     per = [[rundirs.env_label(r["task"]), rundirs.exp_label(r["algo"]), str(r["seed"]),
             fmt_num(r["logged_test_return"]), fmt_num(means[(r["file"], "today")]),
             fmt_num(means[(r["file"], "legacy")])]

@@ -19,6 +19,15 @@ def welch(a, b):
     return float(res.statistic), float(res.pvalue)
 
 
+def paired(a, b):
+    """Paired t-test of mean(a - b) != 0 (a[i], b[i]: the same seed two ways): (mean difference,
+    two-sided p); p is NaN with fewer than 2 pairs or differences all equal."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    if len(d) < 2 or np.all(d == d[0]):
+        return float(d.mean()) if len(d) else float("nan"), float("nan")
+    return float(d.mean()), float(_stats.ttest_1samp(d, 0.0).pvalue)
+
+
 def bootstrap_diff_ci(a, b, n_boot=N_BOOT, conf=0.95, seed=0):
     """Percentile bootstrap interval of mean(a) - mean(b), resampling each group's seeds."""
     rng = np.random.default_rng(seed)

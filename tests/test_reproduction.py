@@ -54,8 +54,28 @@ def test_authors_actors_script_writes_both_tables(tmp_path):
     summary = out.read_text()
     row = next(line for line in summary.splitlines() if line.startswith("| Reacher-Easy | SAC |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[2] == "5" and cells[6].endswith("/ 5")
+    assert cells[2] == "5" and cells[6].endswith("/ 5") and cells[7].endswith(")")
     logged = [r["logged_test_return"] for r in authors_actors.read_index()
               if r["task"] == "reacher-easy" and r["algo"] == "sac"]
     assert cells[3].startswith(f"{np.mean(logged):.1f} ± ")
     assert len([line for line in per.read_text().splitlines() if line.startswith("| Reacher-Easy | SAC |")]) == 5
+
+
+def test_every_kept_run_names_a_commit_of_this_history_and_no_path_of_its_machine():
+    """results/*/RUN/config.json: git_commit is a commit of this repository's history (the code the
+    run ran), and args hold no logdir (a path of the machine it ran on)."""
+    import json
+    import subprocess
+    configs = sorted((ROOT / "results").glob("*/*/config.json"))
+    assert len(configs) >= 77
+    shas = {}
+    for path in configs:
+        c = json.loads(path.read_text())
+        assert "logdir" not in c["args"], path
+        shas.setdefault(c["versions"]["git_commit"], path)
+    if not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    found = subprocess.run(["git", "cat-file", "--batch-check"], cwd=ROOT, capture_output=True, text=True,
+                           input="".join(f"{sha}^{{commit}}\n" for sha in shas)).stdout.splitlines()
+    missing = [str(shas[line.split()[0].removesuffix("^{commit}")]) for line in found if line.endswith("missing")]
+    assert not missing, f"config.json naming a commit not in this history: {missing}"

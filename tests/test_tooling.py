@@ -543,6 +543,13 @@ def test_welch_bootstrap_iqm():
     assert point == pytest.approx(0.55) and lo < point < hi
 
 
+def test_paired_t_by_hand():
+    """Differences (1, 2, 3): mean 2, sd 1, t = 2 / (1 / sqrt 3) = 3.464 on 2 degrees of freedom."""
+    d, p = stats.paired([11, 22, 33], [10, 20, 30])
+    assert d == 2.0 and p == pytest.approx(2 * scipy_stats.t.sf(2 * math.sqrt(3), 2))
+    assert np.isnan(stats.paired([1, 2], [0, 1])[1])  # every difference 1: no test
+
+
 def test_holm_adjustment_by_hand():
     """p = (0.01, 0.04, 0.03, 0.005), m = 4: sorted 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1 is
     0.02, 0.03, 0.06, 0.04, made non-decreasing: 0.02, 0.03, 0.06, 0.06; a NaN is no test."""
