@@ -34,7 +34,7 @@ sys.path.insert(0, os.path.join(ROOT, "scripts"))
 import envs  # noqa: E402
 import runs as rundirs  # noqa: E402
 import stats  # noqa: E402
-from table import Markdown, fmt_num, fmt_p  # noqa: E402
+from table import Markdown, emit, fmt_num, fmt_p  # noqa: E402
 
 ACTORS = os.path.join(ROOT, "results", "reference", "authors_actors")
 PHYSICS = {"today": "", "legacy": envs.LEGACY_INERTIA}  # the env id's suffix of each physics
@@ -154,16 +154,6 @@ def tables(rows, means, episodes, env_seed):
     return head, each
 
 
-def write(text, path):
-    if path:
-        os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-        with open(path, "w") as f:
-            f.write(text + "\n")
-        print(path)
-    else:
-        sys.stdout.write(text + "\n\n")
-
-
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--actors", default=ACTORS, help="folder of the actors and their index.csv")
@@ -186,8 +176,8 @@ def main(argv=None):
         p.exit(1, "authors_actors.py: no actor of those tasks and algorithms in the index\n")
     means = evaluate_all(rows, args.actors, args.episodes, args.env_seed, args.jobs)
     head, each = tables(rows, means, args.episodes, args.env_seed)
-    write(head, args.out)
-    write(each, args.per_actor)
+    emit(head, args.out)
+    emit(each, args.per_actor)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ import numpy as np
 
 import runs as rundirs
 import stats
-from table import Markdown, fmt_num, fmt_p, summarise
+from table import Markdown, emit, fmt_num, fmt_p, summarise
 
 ALPHA = 0.05
 
@@ -160,13 +160,7 @@ def main(argv=None):
     if not args.no_ranking:
         parts.append(out.table(f"{args.metric} at step {rank_step:,}: the algorithms of each task by mean, best first",
                                ["Task", "ours", "authors'", "same order"], ranks))
-    text = "\n\n".join(parts)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
-        print(args.out)
-    else:
-        sys.stdout.write(text + "\n")
+    emit("\n\n".join(parts), args.out)
 
 
 if __name__ == "__main__":

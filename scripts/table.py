@@ -14,11 +14,12 @@ against theirs.
 --paper adds, beside each of our columns that the paper reports, the paper's own number (Table 1,
 Appendix A Table 2; its bold kept). --stats adds, per task, SARC vs SAC (and each SARC variant vs
 the SAC variant of the same name, e.g. sarc_alpha0.1 vs sac_alpha0.1): the difference of means, its
-95% percentile bootstrap interval (seeds resampled), Welch's t-test; and across tasks the
-interquartile mean (IQM) of normalised final returns with a 95% stratified bootstrap interval
-(numpy/scipy; the estimator rliable uses).
+95% percentile bootstrap interval (seeds resampled), Welch's t-test; across tasks the probability
+of improvement P(SARC > SAC) and the interquartile mean (IQM) of normalised final returns, each
+with a 95% stratified bootstrap interval (numpy/scipy; the estimators rliable uses).
 """
 import argparse
+import os
 import sys
 from dataclasses import dataclass
 
@@ -210,7 +211,7 @@ def comparison_pairs(exps, compare):
 
 
 def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
-    parts, what = [], f"{metric} at step {step:,}" if step is not None else f"final {metric}"
+    parts, improvement, what = [], [], f"{metric} at step {step:,}" if step is not None else f"final {metric}"
     for a, b in comparison_pairs(exps, compare):
         rows = []
         for env in envs:
@@ -229,6 +230,16 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
                 f"{la} vs {lb}: {what}, difference of means, 95% bootstrap interval "
                 f"({n_boot} resamples of the seeds), Welch's t-test",
                 ["Task", f"{la} − {lb}", "95% CI", "t", "p", "n"], rows))
+            both = [env for env in envs if (env, a) in cells and (env, b) in cells]
+            point, lo, hi = stats.prob_improvement([cells[(env, a)].values for env in both],
+                                                   [cells[(env, b)].values for env in both], n_boot)
+            improvement.append([out.text(f"P({la} > {lb})"), fmt_num(point, 3),
+                                out.text(f"[{fmt_num(lo, 3)}, {fmt_num(hi, 3)}]"), str(len(both))])
+    if improvement:
+        parts.append(out.table(
+            f"Probability of improvement, {what}: the mean over tasks of the chance that a run of the first beats "
+            f"a run of the second (all pairs of seeds, ties half; rliable's definition); 95% stratified bootstrap "
+            f"interval ({n_boot} resamples)", ["", "P", "95% CI", "tasks"], improvement))
     # IQM across tasks of normalised scores
     rows, rule = [], []
     lohi = {}
@@ -327,10 +338,16 @@ def main(argv=None):
             text = paper_only(out)
     except (KeyError, FileNotFoundError) as e:
         p.exit(1, f"table.py: {e.args[0]}\n")
-    if args.out:
-        with open(args.out, "w") as f:
+    emit(text, args.out)
+
+
+def emit(text, path=None):
+    """Write text to path (its folder made; the path printed), or to stdout without one."""
+    if path:
+        os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+        with open(path, "w") as f:
             f.write(text + "\n")
-        print(args.out)
+        print(path)
     else:
         sys.stdout.write(text + "\n")
 

@@ -3,6 +3,7 @@ import csv
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import torch
 
@@ -54,3 +55,15 @@ def random_batch(seed, obs_dim, act_dim, batch, low=-1.0, high=1.0):
     o, a = torch.randn(batch, obs_dim, generator=g), lo + torch.rand(batch, act_dim, generator=g) * (hi - lo)
     o2, r, d = torch.randn(batch, obs_dim, generator=g), torch.randn(batch, generator=g), torch.rand(batch, generator=g)
     return o, a, r, o2, (d < 0.2).float()
+
+
+def write_run(logdir, env, exp, seed, returns, steps=None, q_error=None):
+    """A synthetic run directory whose progress.csv has the given test returns per epoch."""
+    d = Path(logdir) / f"{env}__{exp}__s{seed}"
+    d.mkdir(parents=True)
+    steps = steps or [4000 * (i + 1) for i in range(len(returns))]
+    q_error = q_error or [100.0 / (i + 1) for i in range(len(returns))]
+    lines = ["epoch,step,test_return,test_return_std,q_error,qf_loss,time"]
+    lines += [f"{i + 1},{s},{r},1.5,{q},0.1,{i}" for i, (s, r, q) in enumerate(zip(steps, returns, q_error))]
+    (d / "progress.csv").write_text("\n".join(lines) + "\n")
+    return d

@@ -1,5 +1,8 @@
 """Tests of the reproduction tooling (issue 21): the authors' released actors evaluated in our
 tasks (scripts/authors_actors.py) and the scoreboard against their curves (scripts/board.py)."""
+import contextlib
+import io
+import json
 import sys
 from pathlib import Path
 
@@ -10,7 +13,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
 
 import authors_actors  # noqa: E402
+import board  # noqa: E402
 import envs  # noqa: E402
+import stats  # noqa: E402
+from helpers import write_run  # noqa: E402
 
 DMC6 = ["walker-stand", "walker-walk", "finger-spin", "cheetah-run", "reacher-easy", "reacher-hard"]
 
@@ -79,3 +85,55 @@ def test_every_kept_run_names_a_commit_of_this_history_and_no_path_of_its_machin
                            input="".join(f"{sha}^{{commit}}\n" for sha in shas)).stdout.splitlines()
     missing = [str(shas[line.split()[0].removesuffix("^{commit}")]) for line in found if line.endswith("missing")]
     assert not missing, f"config.json naming a commit not in this history: {missing}"
+
+
+def write_reference(path, cells):
+    """A reference file in the authors' format: cells {(task, algo): [[return per step] per seed]}
+    at steps 4000, 8000."""
+    lines = ["algo,task,seed,epoch,step,test_return,test_return_std,mean_q1,loss_q,loss_retro,time_s"]
+    for (task, algo), seeds in cells.items():
+        for seed, returns in zip((123, 4637, 637), seeds):
+            lines += [f"{algo},{task},{seed},{e},{4000 * e},{r},1.0,{r / 10},0.1,,1.0" for e, r in enumerate(returns, 1)]
+    Path(path).write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_board_adjusts_every_p_of_the_board_by_holm_and_ranks_the_algorithms(tmp_path):
+    """Two cells at two steps on a legacy-inertia task against the task's reference runs: the sac
+    cell at 4000 is 0 everywhere (no test), so 3 tests are made and Holm multiplies by 3, 2, 1;
+    only td3 at 8000 (ours 310 against their 110) differs. A sac run from another folder stands
+    in for its seed, and its config's differing alpha is named."""
+    ref = write_reference(tmp_path / "ref.csv", {("walker-stand", "td3"): [[10, 100], [12, 110], [14, 120]],
+                                                 ("walker-stand", "sac"): [[0, 50], [0, 60], [0, 70]]})
+    task = "walker-stand-legacyinertia"
+    ours = {"td3": [[11, 300], [13, 310], [15, 320]], "sac": [[0, 52], [0, 58], [0, 71]]}
+    for exp, seeds in ours.items():
+        for seed, returns in enumerate(seeds):
+            folder = tmp_path / ("other" if (exp, seed) == ("sac", 2) else "main")
+            d = write_run(folder, task, exp, seed, returns)
+            alpha = 0.4 if folder.name == "other" else 0.2
+            (d / "config.json").write_text(json.dumps({"args": {"env": task, "seed": seed, "alpha": alpha,
+                                                                "total_steps": 8000}}))
+    out = tmp_path / "board.md"
+    with contextlib.redirect_stdout(io.StringIO()):
+        board.main([str(tmp_path / "main"), str(tmp_path / "other"), "--reference", str(ref), "--step", "4000", "8000",
+                    "--out", str(out)])
+    text = out.read_text()
+    p = {("td3", 4000): stats.welch([11, 13, 15], [10, 12, 14])[1], ("td3", 8000): stats.welch([300, 310, 320],
+                                                                                          [100, 110, 120])[1],
+         ("sac", 8000): stats.welch([52, 58, 71], [50, 60, 70])[1]}
+    order = sorted(p, key=p.get)
+    holm = {k: min(1.0, max((3 - i) * p[j] for i, j in enumerate(order[:order.index(k) + 1]))) for k in order}
+    assert holm[("td3", 8000)] < 0.05 < holm[("td3", 4000)]
+    rows = {c[1]: c for c in ([x.strip() for x in line.strip("|").split("|")] for line in text.splitlines()
+                              if line.startswith("| Walker-Stand (legacy inertia) |") and " > " not in line)}
+    assert rows["TD3"][2:] == ["13.0 ± 2.0 (3)", "12.0 ± 2.0 (3)", board.fmt_p(p[("td3", 4000)]),
+                               board.fmt_p(holm[("td3", 4000)]), "310.0 ± 10.0 (3)", "110.0 ± 10.0 (3)",
+                               board.fmt_p(p[("td3", 8000)]), f"**{board.fmt_p(holm[('td3', 8000)])}**"]
+    assert rows["SAC"][2:6] == ["0.0 ± 0.0 (3)", "0.0 ± 0.0 (3)", "–", "–"]
+    assert rows["SAC"][9] == board.fmt_p(holm[("sac", 8000)])
+    assert "1 of 4 cells differ from the authors' (Holm-adjusted p < 0.05 over the 3 tests made; 1 cells" in text
+    assert "other/walker-stand-legacyinertia__sac__s{2}` (8,000 steps): **settings differ: alpha**" in text
+    rank = next(line for line in text.splitlines() if line.startswith("| Walker-Stand (legacy inertia) |") and " > " in line)
+    assert [c.strip() for c in rank.strip("|").split("|")] == [
+        "Walker-Stand (legacy inertia)", "TD3 310.0 > SAC 60.3", "TD3 110.0 > SAC 60.0", "yes"]

@@ -21,6 +21,8 @@ import numpy as np
 import pytest
 from scipy import stats as scipy_stats
 
+from helpers import write_run
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = ROOT / "scripts"
 sys.path.insert(0, str(SCRIPTS))
@@ -84,18 +86,6 @@ def flag(words, name):
 
 def invocations(run_dir):
     return (Path(run_dir) / "invocations.txt").read_text().split("\n")[:-1]
-
-
-def write_run(logdir, env, exp, seed, returns, steps=None, q_error=None):
-    """A synthetic run directory whose progress.csv has the given test returns per epoch."""
-    d = Path(logdir) / f"{env}__{exp}__s{seed}"
-    d.mkdir(parents=True)
-    steps = steps or [4000 * (i + 1) for i in range(len(returns))]
-    q_error = q_error or [100.0 / (i + 1) for i in range(len(returns))]
-    lines = ["epoch,step,test_return,test_return_std,q_error,qf_loss,time"]
-    lines += [f"{i + 1},{s},{r},1.5,{q},0.1,{i}" for i, (s, r, q) in enumerate(zip(steps, returns, q_error))]
-    (d / "progress.csv").write_text("\n".join(lines) + "\n")
-    return d
 
 
 def md_row(text, first_cell):
@@ -582,6 +572,9 @@ def test_table_stats(synthetic):
     assert "DMC tasks: return / 1000" in iqm
     # SARC's 10 scores / 1000, sorted: .290 .295 | .300 .305 .310 .900 .910 .920 | .930 .945: IQM 3.645 / 6
     assert float(md_cells(md_row(iqm, "SARC"))[1]) == pytest.approx(0.6075, abs=1e-3)
+    # walker-stand: every SARC seed beats every SAC seed (1); finger-spin: the same data (1/2)
+    poi = md_cells(md_row(out.split("Probability of improvement")[1], "P(SARC > SAC)"))
+    assert poi[1] == "0.750" and poi[3] == "2"
 
 
 def test_q_gap_is_derived_from_q_s0a0_and_mc_return(tmp_path):
