@@ -7,8 +7,9 @@ ranking of the algorithms, ours beside theirs.
         --reference results/reference/authors_curves.csv --step 40000 100000
     python scripts/board.py ... --metric qf_values      # mean Q (theirs: critic 1, see docs/reproduction.md)
 
-A cell differs only where its adjusted p < 0.05 (bold). A cell whose groups both have zero
-variance (e.g. every return 0) gets no test: it is shown, and not counted among the tests.
+A cell differs only where its adjusted p < 0.05 (bold). A cell with fewer than 2 runs on a side,
+or whose groups both have zero variance (e.g. every return 0), gets no test: it is shown, and not
+counted among the tests.
 `--no-ranking` leaves the ranking out (e.g. for mean Q). Runs of another
 folder that stand in for a cell (fingerspin_legacy's 200k-step runs for table1_100k's finger-spin
 cells) are listed under the board with what their configs share.
@@ -28,7 +29,8 @@ ALPHA = 0.05
 
 
 def cell_text(c):
-    return f"{fmt_num(c.mean)} ± {fmt_num(c.std)} ({c.n})"
+    """mean ± std (n); one run has no std."""
+    return f"{fmt_num(c.mean)} ({c.n})" if c.n == 1 else f"{fmt_num(c.mean)} ± {fmt_num(c.std)} ({c.n})"
 
 
 def board(groups, ref, metric, steps):
@@ -151,7 +153,8 @@ def main(argv=None):
         header += [f"{k} ours", f"{k} authors'", f"{k} p", f"{k} p (Holm)"]
     cells = len(rows) * len(args.step)
     verdict = (f"{len(differ)} of {cells} cells differ from the authors' (Holm-adjusted p < {ALPHA} over the "
-               f"{n_tests} tests made; {cells - n_tests} cells without a test: both groups without variance).")
+               f"{n_tests} tests made; {cells - n_tests} cells without a test: fewer than 2 runs on a side, or both "
+               "sides without variance).")
     parts = [out.table(f"{args.metric}: ours against the authors', mean ± std (n seeds), Welch's t-test, p adjusted "
                        f"for all {n_tests} tests of this board (Holm)", header, rows, [verdict])]
     lines = stand_ins(runs, args.logdirs[0])

@@ -133,6 +133,12 @@ def test_board_adjusts_every_p_of_the_board_by_holm_and_ranks_the_algorithms(tmp
     assert rows["SAC"][2:6] == ["0.0 ± 0.0 (3)", "0.0 ± 0.0 (3)", "–", "–"]
     assert rows["SAC"][9] == board.fmt_p(holm[("sac", 8000)])
     assert "1 of 4 cells differ from the authors' (Holm-adjusted p < 0.05 over the 3 tests made; 1 cells" in text
+    # one run of a cell: its mean and n, no std, no test
+    one = tmp_path / "one"
+    write_run(one, task, "td3", 0, [11, 300])
+    with contextlib.redirect_stdout(io.StringIO()):
+        board.main([str(one), "--reference", str(ref), "--step", "8000", "--out", str(out)])
+    assert "| Walker-Stand (legacy inertia) | TD3 | 300.0 (1) | 110.0 ± 10.0 (3) | – | – |" in out.read_text()
     assert "other/walker-stand-legacyinertia__sac__s{2}` (8,000 steps): **settings differ: alpha**" in text
     rank = next(line for line in text.splitlines() if line.startswith("| Walker-Stand (legacy inertia) |") and " > " in line)
     assert [c.strip() for c in rank.strip("|").split("|")] == [
