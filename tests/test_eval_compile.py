@@ -40,7 +40,11 @@ def test_a_dead_evaluation_process_is_a_clear_error():
         assert row["epoch"] == 1 and set(evals) >= {"test_return", "q_error"}
         evaluator.proc.kill()
         evaluator.proc.join()
+        # the child may have sent epoch 2's result before it died (a busy machine): then the
+        # error comes with the next snapshot sent or result awaited
         with pytest.raises(runlib.RunError, match="the evaluation process exited") as e:
+            evaluator.flush()
+            evaluator.submit(agent, {"epoch": 3, "step": 60})
             evaluator.flush()
         assert e.value.code == runlib.EXIT_EVAL_FAILED == 1
     finally:
