@@ -23,6 +23,7 @@ import numpy as np
 
 import runs as rundirs
 import stats
+import table
 from table import Markdown, emit, fmt_num, fmt_p, summarise
 
 ALPHA = 0.05
@@ -130,9 +131,13 @@ def main(argv=None):
     p.add_argument("--metric", default="test_return", help="progress.csv column (qf_values: mean Q)")
     p.add_argument("--step", type=int, nargs="+", default=[40000, 100000], metavar="S", help="steps of the board")
     p.add_argument("--rank-step", type=int, help="step of the ranking (default: the last --step)")
+    p.add_argument("--digits", type=int, default=1, help="decimals of the means and stds (e.g. 4 for a loss)")
     p.add_argument("--no-ranking", action="store_true", help="leave out the ranking table")
     p.add_argument("--out", help="write to this file instead of stdout")
     args = p.parse_args(argv)
+    if not 0 <= args.digits <= 12:
+        p.error(f"--digits must be between 0 and 12, got {args.digits}")
+    table.DIGITS = args.digits
     out = Markdown()
     try:
         runs = rundirs.load_runs(args.logdirs, args.envs, args.algos)

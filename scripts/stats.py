@@ -1,8 +1,14 @@
 """Statistics for comparing algorithms over seeds, with numpy and scipy only (no rliable):
-Welch's t-test, a bootstrap interval of a difference of means, and the interquartile mean (IQM)
-of normalised scores across tasks with a stratified bootstrap interval (the estimator and the
+Welch's and the paired t-test, a bootstrap interval of a difference of means, Holm's adjustment
+of many p-values, and across tasks the interquartile mean (IQM) of normalised scores and the
+probability of improvement, each with a stratified bootstrap interval (the estimators and the
 bootstrap of Agarwal et al. 2021, "Deep RL at the edge of the statistical precipice", which
-rliable implements)."""
+rliable implements).
+
+Why not rliable itself: `pip install rliable` (1.2.0) brings pandas 3.1.2 and arch 7.2.0, and
+arch then fails to import (TypeError in pandas' deprecate_kwarg). With pandas 2.3.3 it imports,
+and on 6 tasks x 5 seeds of random scores its probability_of_improvement and aggregate_iqm equal
+prob_improvement and iqm here to the last digit (checked once, 2026-12-16, outside the project)."""
 import numpy as np
 from scipy import stats as _stats
 

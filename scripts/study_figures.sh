@@ -65,10 +65,10 @@ if [[ -d $T ]]; then
   python scripts/board.py $T $FL --algos sac sarc td3 ddpg --metric qf_values --reference $REF --step 40000 100000 \
       --no-ranking --out $RP/board_mean_q.md
   # the first epochs of td3 and ddpg: mean Q and critic loss, ours and theirs
-  python scripts/table.py $T --algos td3 ddpg --metric qf_values --step 4000 8000 20000 --reference $REF --digits 2 \
-      --out $RP/early_mean_q.md
-  python scripts/table.py $T --algos td3 ddpg --metric qf_loss --step 4000 8000 20000 --reference $REF --digits 4 \
-      --out $RP/early_qf_loss.md
+  python scripts/board.py $T --algos td3 ddpg --metric qf_values --reference $REF --step 4000 8000 20000 --digits 2 \
+      --no-ranking --out $RP/early_mean_q.md
+  python scripts/board.py $T --algos td3 ddpg --metric qf_loss --reference $REF --step 4000 8000 20000 --digits 4 \
+      --no-ranking --out $RP/early_qf_loss.md
   # sac and sarc on today's physics (results/mechanism, results/fingerspin) beside the old inertia
   python scripts/table.py results/mechanism results/fingerspin $T $FL --algos sac sarc \
       --envs 'walker-stand*' 'cheetah-run*' 'finger-spin*' --step 40000 100000 --reference $REF --out $RP/physics.md
