@@ -417,10 +417,17 @@ def evaluate(agent, test_env, args, video=None):
             "q_error": float(np.mean((q0s - mcs) ** 2)), "q_s0a0": float(q0s.mean()), "mc_return": float(mcs.mean())}
 
 
+def env_seeds(seed, env_seed=None):
+    """(training env seed, test env seed): seed and seed + 10000, or with --env-seed that seed for
+    both (as the authors' dmc2gym envs, seeded 1 in every run, had)."""
+    return (seed, seed + 10_000) if env_seed is None else (env_seed, env_seed)
+
+
 def make_test_env(args, rng_state=None):
-    """The test env: its own seed (seed + 10000); rng_state continues one from a checkpoint. With
+    """The test env: its own seed (env_seeds); rng_state continues one from a checkpoint. With
     --video-every it renders frames (which changes nothing it computes)."""
-    test_env = envs.make_env(args.env, args.seed + 10_000, render_mode="rgb_array" if args.video_every else None)
+    test_env = envs.make_env(args.env, env_seeds(args.seed, args.env_seed)[1],
+                             render_mode="rgb_array" if args.video_every else None)
     if rng_state is not None:
         envs.set_rng_state(test_env, rng_state)
     return test_env
@@ -566,7 +573,7 @@ class Run:
 
     def make_env(self):
         try:
-            return envs.make_env(self.args.env, self.args.seed)
+            return envs.make_env(self.args.env, env_seeds(self.args.seed, self.args.env_seed)[0])
         except envs.UnknownEnvError as e:
             raise RunError(str(e))
 

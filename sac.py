@@ -31,7 +31,9 @@ def parse_args(argv=None):
     p = runlib.Parser(__doc__)
     a = p.add_argument
     a("--env", default="walker-walk", help="task: DMC 'domain-task', PyBullet or gymnasium id")
-    a("--seed", type=nonneg_int, default=0, help="seeds python, numpy, torch and the envs")
+    a("--seed", type=nonneg_int, default=0, help="seeds python, numpy, torch and the envs (unless --env-seed)")
+    a("--env-seed", type=nonneg_int, help="seed of the training env, its action space and the test env (default: "
+      "--seed; the test env --seed + 10000). The authors' runs: dmc2gym's default 1, the same in every run")
     a("--total-steps", type=pos_int, default=2_000_000, help="environment steps (paper: 2M)")
     a("--steps-per-epoch", type=pos_int, default=4000, help="evaluation and logging cadence (SpinningUp)")
     a("--eval-episodes", type=nonneg_int, default=10, help="deterministic test episodes per epoch (SpinningUp)")

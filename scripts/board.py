@@ -105,14 +105,16 @@ def stand_ins(runs, first):
         if ok:
             continue
         mine, theirs = settings(r), home.get(r.exp)
+        # a flag one config lacks counts as None (its default: added to the scripts later)
+        differ = [] if None in (mine, theirs) else sorted(k for k in set(mine) | set(theirs)
+                                                          if mine.get(k) != theirs.get(k))
         if theirs is None or mine is None:
             verdict = f"no {r.exp} run in {first} to compare settings with"
-        elif mine == theirs:
+        elif not differ:
             verdict = (f"config.json args as {first}'s {r.exp} runs but for the task, seed, and total steps "
                        "(and the flags a resume may change)")
         else:
-            verdict = "**settings differ: " + ", ".join(sorted(k for k in set(mine) | set(theirs)
-                                                                if mine.get(k) != theirs.get(k))) + "**"
+            verdict = "**settings differ: " + ", ".join(differ) + "**"
         key = (os.path.relpath(os.path.dirname(r.path)), r.env, r.exp, int(r.steps[-1]), verdict)
         found.setdefault(key, []).append(r.seed)
     return [f"- `{folder}/{env}__{exp}__s{{{','.join(map(str, seeds))}}}` ({steps:,} steps): {verdict}"

@@ -75,7 +75,7 @@ def main(argv=None):
     p.add_argument("--checkpoint", action="store_true", help="the latest checkpoint.pt instead of final_model.pt")
     p.add_argument("--model", metavar="FILE", help="weights from this file (a final_model.pt or checkpoint.pt)")
     p.add_argument("--seed", type=runlib.nonneg_int, help="seed of the episodes (default: the run's test-env seed, "
-                   "its --seed + 10000)")
+                   "its --seed + 10000, or its --env-seed)")
     args = p.parse_args(argv)
     try:
         config_path = os.path.join(args.run_dir, "config.json")
@@ -86,7 +86,8 @@ def main(argv=None):
         actor, qf, source = load_weights(args)
         run_args = config["args"]
         try:
-            env = envs.make_env(run_args["env"], run_args["seed"] + 10_000 if args.seed is None else args.seed,
+            test_seed = runlib.env_seeds(run_args["seed"], run_args.get("env_seed"))[1]
+            env = envs.make_env(run_args["env"], test_seed if args.seed is None else args.seed,
                                 render_mode="rgb_array" if args.video else None)
         except (envs.UnknownEnvError, envs.RenderError) as e:
             raise runlib.RunError(str(e))

@@ -112,8 +112,9 @@ def test_board_adjusts_every_p_of_the_board_by_holm_and_ranks_the_algorithms(tmp
             folder = tmp_path / ("other" if (exp, seed) == ("sac", 2) else "main")
             d = write_run(folder, task, exp, seed, returns)
             alpha = 0.4 if folder.name == "other" else 0.2
+            extra = {} if seed == 0 else {"env_seed": None}  # a flag the older runs' config lacks
             (d / "config.json").write_text(json.dumps({"args": {"env": task, "seed": seed, "alpha": alpha,
-                                                                "total_steps": 8000}}))
+                                                                "total_steps": 8000, **extra}}))
     out = tmp_path / "board.md"
     with contextlib.redirect_stdout(io.StringIO()):
         board.main([str(tmp_path / "main"), str(tmp_path / "other"), "--reference", str(ref), "--step", "4000", "8000",
@@ -143,3 +144,19 @@ def test_board_adjusts_every_p_of_the_board_by_holm_and_ranks_the_algorithms(tmp
     rank = next(line for line in text.splitlines() if line.startswith("| Walker-Stand (legacy inertia) |") and " > " in line)
     assert [c.strip() for c in rank.strip("|").split("|")] == [
         "Walker-Stand (legacy inertia)", "TD3 310.0 > SAC 60.3", "TD3 110.0 > SAC 60.0", "yes"]
+
+
+def test_env_seed_gives_runs_of_different_seeds_the_authors_one_env_stream(tmp_path):
+    """--env-seed S seeds the training env, its action space and the test env with S, as the
+    authors' dmc2gym envs (seed 1 in every run): two runs of different --seed then fill their
+    first episode (random actions only) identically; without it they do not."""
+    from helpers import TINY, run_dir, run_script, tensorboard_scalars
+    import runlib
+    assert runlib.env_seeds(3) == (3, 10_003) and runlib.env_seeds(3, 1) == (1, 1)
+    first = {}
+    for seed, env_seed in ((0, ["--env-seed", "1"]), (5, ["--env-seed", "1"]), (6, [])):
+        run_script("td3.py", tmp_path, *TINY, "--env", "Pendulum-v1", "--seed", str(seed), *env_seed)
+        path = run_dir(tmp_path, "Pendulum-v1", "td3", seed)
+        first[seed] = tensorboard_scalars(path)["charts/episodic_return"][0]
+        assert json.loads((Path(path) / "config.json").read_text())["args"]["env_seed"] == (1 if env_seed else None)
+    assert first[0] == first[5] != first[6]
