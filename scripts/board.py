@@ -29,6 +29,13 @@ from table import Markdown, emit, fmt_num, fmt_p, summarise
 ALPHA = 0.05
 
 
+def fmt_adjusted(a):
+    """An adjusted p as fmt_p prints it, with a fourth decimal where three would round it onto
+    the threshold (0.0497 is 0.0497, not 0.050)."""
+    text = fmt_p(a)
+    return f"{a:.4f}" if np.isfinite(a) and a != ALPHA and text == fmt_p(ALPHA) else text
+
+
 def cell_text(c):
     """mean ± std (n); one run has no std."""
     return f"{fmt_num(c.mean)} ({c.n})" if c.n == 1 else f"{fmt_num(c.mean)} ± {fmt_num(c.std)} ({c.n})"
@@ -58,7 +65,7 @@ def board(groups, ref, metric, steps):
             if hit:
                 differ.add((key, s))
             row += ["–" if ours is None else cell_text(ours), "–" if theirs is None else cell_text(theirs),
-                    fmt_p(p), f"**{fmt_p(a)}**" if hit else fmt_p(a)]
+                    fmt_p(p), f"**{fmt_adjusted(a)}**" if hit else fmt_adjusted(a)]
         rows.append(row)
     return rows, int(np.isfinite(adjusted).sum()), differ
 

@@ -146,6 +146,12 @@ def test_board_adjusts_every_p_of_the_board_by_holm_and_ranks_the_algorithms(tmp
         "Walker-Stand (legacy inertia)", "TD3 310.0 > SAC 60.3", "TD3 110.0 > SAC 60.0", "yes"]
 
 
+def test_an_adjusted_p_is_never_printed_on_the_threshold():
+    assert board.fmt_adjusted(0.0497) == "0.0497" and board.fmt_adjusted(0.0503) == "0.0503"
+    assert board.fmt_adjusted(0.05) == "0.050" and board.fmt_adjusted(0.2) == "0.200"
+    assert board.fmt_adjusted(float("nan")) == "–"
+
+
 def test_env_seed_gives_runs_of_different_seeds_the_authors_one_env_stream(tmp_path):
     """--env-seed S seeds the training env, its action space and the test env with S, as the
     authors' dmc2gym envs (seed 1 in every run): two runs of different --seed then fill their
