@@ -46,27 +46,19 @@ def board(groups, ref, metric, steps):
     reference both have; per step our cell, theirs, p and Holm's p over every test of the board."""
     keys = [(env, exp) for env, exp in groups if (rundirs.reference_task(env), exp) in ref]
     cells = {s: (summarise(groups, metric, s), summarise(ref, metric, s)) for s in steps}
-    tests = []  # (key, step, p)
-    for key in keys:
-        for s in steps:
-            ours, theirs = cells[s][0].get(key), cells[s][1].get((rundirs.reference_task(key[0]), key[1]))
-            p = stats.welch(ours.values, theirs.values)[1] if ours is not None and theirs is not None else np.nan
-            tests.append((key, s, p))
-    adjusted = stats.holm([p for *_, p in tests])
-    adj = {(key, s): (p, a) for (key, s, p), a in zip(tests, adjusted)}
-    rows, differ = [], set()
-    for key in keys:
-        env, exp = key
-        row = [rundirs.env_label(env), rundirs.exp_label(exp)]
-        for s in steps:
-            ours, theirs = cells[s][0].get(key), cells[s][1].get((rundirs.reference_task(env), exp))
-            p, a = adj[(key, s)]
-            hit = np.isfinite(a) and a < ALPHA
-            if hit:
-                differ.add((key, s))
-            row += ["–" if ours is None else cell_text(ours), "–" if theirs is None else cell_text(theirs),
-                    fmt_p(p), f"**{fmt_adjusted(a)}**" if hit else fmt_adjusted(a)]
-        rows.append(row)
+    pairs = [(key, s, cells[s][0].get(key), cells[s][1].get((rundirs.reference_task(key[0]), key[1])))
+             for key in keys for s in steps]
+    ps = [stats.welch(o.values, t.values)[1] if o is not None and t is not None else np.nan for _, _, o, t in pairs]
+    adjusted = stats.holm(ps)
+    rows, differ = {}, set()
+    for (key, s, ours, theirs), p, a in zip(pairs, ps, adjusted):
+        hit = np.isfinite(a) and a < ALPHA
+        if hit:
+            differ.add((key, s))
+        rows.setdefault(key, [rundirs.env_label(key[0]), rundirs.exp_label(key[1])]).extend(
+            ["–" if ours is None else cell_text(ours), "–" if theirs is None else cell_text(theirs),
+             fmt_p(p), f"**{fmt_adjusted(a)}**" if hit else fmt_adjusted(a)])
+    rows = list(rows.values())
     return rows, int(np.isfinite(adjusted).sum()), differ
 
 
@@ -79,12 +71,14 @@ def ranking(groups, ref, metric, step):
         if not exps:
             continue
 
-        def order(cells, task):
-            ranked = sorted(exps, key=lambda e: -cells[(task, e)].mean)
-            return " > ".join(f"{rundirs.exp_label(e)} {fmt_num(cells[(task, e)].mean)}" for e in ranked)
-        a, b = order(ours, env), order(theirs, rundirs.reference_task(env))
-        same = [e for e in sorted(exps, key=lambda e: -ours[(env, e)].mean)] == \
-               [e for e in sorted(exps, key=lambda e: -theirs[(rundirs.reference_task(env), e)].mean)]
+        def ranked(cells, task):
+            return sorted(exps, key=lambda e: -cells[(task, e)].mean)
+
+        def text(cells, task):
+            return " > ".join(f"{rundirs.exp_label(e)} {fmt_num(cells[(task, e)].mean)}" for e in ranked(cells, task))
+        task = rundirs.reference_task(env)
+        a, b = text(ours, env), text(theirs, task)
+        same = ranked(ours, env) == ranked(theirs, task)
         rows.append([rundirs.env_label(env), a, b, "yes" if same else "no"])
     return rows
 
@@ -113,9 +107,9 @@ def stand_ins(runs, first):
             continue
         mine, theirs = settings(r), home.get(r.exp)
         # a flag one config lacks counts as None (its default: added to the scripts later)
-        differ = [] if None in (mine, theirs) else sorted(k for k in set(mine) | set(theirs)
-                                                          if mine.get(k) != theirs.get(k))
-        if theirs is None or mine is None:
+        differ = None if None in (mine, theirs) else sorted(k for k in set(mine) | set(theirs)
+                                                            if mine.get(k) != theirs.get(k))
+        if differ is None:
             verdict = f"no {r.exp} run in {first} to compare settings with"
         elif not differ:
             verdict = (f"config.json args as {first}'s {r.exp} runs but for the task, seed, and total steps "
