@@ -24,7 +24,7 @@ import numpy as np
 import runs as rundirs
 import stats
 import table
-from table import Markdown, emit, fmt_num, fmt_p, summarise
+from table import Markdown, cell_text, emit, fmt_num, fmt_p, summarise
 
 ALPHA = 0.05
 
@@ -34,11 +34,6 @@ def fmt_adjusted(a):
     the threshold (0.0497 is 0.0497, not 0.050)."""
     text = fmt_p(a)
     return f"{a:.4f}" if np.isfinite(a) and a != ALPHA and text == fmt_p(ALPHA) else text
-
-
-def cell_text(c):
-    """mean ± std (n); one run has no std."""
-    return f"{fmt_num(c.mean)} ({c.n})" if c.n == 1 else f"{fmt_num(c.mean)} ± {fmt_num(c.std)} ({c.n})"
 
 
 def board(groups, ref, metric, steps):

@@ -82,6 +82,16 @@ def fmt_num(x, digits=None):
     return "–" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
 
 
+def mean_std_text(c):
+    """mean ± std over a cell's seeds; one seed has no std, so its mean alone."""
+    return fmt_num(c.mean) if c.n == 1 else f"{fmt_num(c.mean)} ± {fmt_num(c.std)}"
+
+
+def cell_text(c):
+    """mean ± std (n)."""
+    return f"{mean_std_text(c)} ({c.n})"
+
+
 def fmt_p(p):
     if not np.isfinite(p):
         return "–"
@@ -147,7 +157,7 @@ def results_table(cells, envs, exps, out, metric, paper, final=True):
             if c is None:
                 row.append("–")
             else:
-                s = out.text(f"{fmt_num(c.mean)} ± {fmt_num(c.std)}")
+                s = out.text(mean_std_text(c))
                 s = out.bold(s) if e in winners else s
                 mark = out.text("†") if c.uneven else ""
                 uneven |= c.uneven
@@ -170,7 +180,7 @@ def reference_table(cells, ref_cells, envs, exps, out, metric, step, against=Non
     """Ours beside the reference runs, Welch's t-test between them: each exp name against the
     reference runs of the same name, or with against, every exp name against each of those."""
     def cell(c):
-        return out.text(f"{fmt_num(c.mean)} ± {fmt_num(c.std)} ({c.n})")
+        return out.text(cell_text(c))
     rows = []
     for env in envs:
         for e in exps:

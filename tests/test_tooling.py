@@ -681,6 +681,14 @@ def test_table_digits_for_small_metrics(tmp_path):
     assert code == 2 and "--digits must be between 0 and 12" in err
 
 
+def test_table_prints_one_seed_without_a_std(tmp_path):
+    """A cell of one seed has no sample std: its mean and (1), not '± 0.0'."""
+    write_run(tmp_path, "walker-stand", "sac", 0, [100.0, 412.5])
+    for seed, v in enumerate([300.0, 310.0]):
+        write_run(tmp_path, "walker-stand", "sarc", seed, [100.0, v])
+    assert md_cells(md_row(run_table(tmp_path), "Walker-Stand"))[1:] == ["**412.5** (1)", "305.0 ± 7.1 (2)"]  # sqrt(50) = 7.1
+
+
 @pytest.fixture
 def drawn_lines(monkeypatch):
     """Every line plot.py draws, as (panel title, label, linestyle, x, y)."""
