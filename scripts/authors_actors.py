@@ -16,7 +16,8 @@ from the task's observation spec and checks it against the layout the index reco
 
 Output: a table per task and algorithm (mean ± std over the seeds of: the logged return, the
 return here on today's physics, on the old inertia; in how many seeds the old inertia's return is
-nearer the logged one; old minus today, paired over seeds, with its t-test), and with --per-actor
+nearer the logged one; old minus today, paired over seeds, with its t-test and that p adjusted by
+Holm's method for all the table's tests), and with --per-actor
 one row per actor.
 """
 import argparse
@@ -129,7 +130,7 @@ def tables(rows, means, episodes, env_seed):
     cells = {}
     for r in rows:
         cells.setdefault((r["task"], r["algo"]), []).append(r)
-    summary = []
+    summary, ps = [], []
     for (task, algo), rs in sorted(cells.items(), key=lambda kv: (rundirs.env_key(kv[0][0]), rundirs.exp_key(kv[0][1]))):
         logged = np.array([r["logged_test_return"] for r in rs])
         today = np.array([means[(r["file"], "today")] for r in rs])
@@ -142,9 +143,14 @@ def tables(rows, means, episodes, env_seed):
         diff, p = stats.paired(legacy, today)
         summary.append([rundirs.env_label(task), rundirs.exp_label(algo), str(len(rs)), ms(logged), ms(today),
                         ms(legacy), f"{closer} / {len(rs)}", f"{fmt_num(diff)} ({fmt_p(p)})"])
-    head = out.table(f"The authors' final actors in our tasks: test return, mean ± std over seeds ({how})",
+        ps.append(p)
+    # one paired test per row: adjust them together, as the board does its cells
+    for row, a in zip(summary, stats.holm(ps)):
+        row.append(fmt_p(a))
+    head = out.table(f"The authors' final actors in our tasks: test return, mean ± std over seeds ({how}); "
+                     f"Holm: the paired p adjusted for the {sum(np.isfinite(ps))} tests of the table",
                      ["Task", "Algorithm", "seeds", "logged", "today's physics", "old inertia",
-                      "old inertia closer to logged", "old − today (paired t, p)"], summary)
+                      "old inertia closer to logged", "old − today (paired t, p)", "Holm p"], summary)
     per = [[rundirs.env_label(r["task"]), rundirs.exp_label(r["algo"]), str(r["seed"]),
             fmt_num(r["logged_test_return"]), fmt_num(means[(r["file"], "today")]),
             fmt_num(means[(r["file"], "legacy")])]

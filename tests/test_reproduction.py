@@ -67,6 +67,28 @@ def test_authors_actors_script_writes_both_tables(tmp_path):
     assert len([line for line in per.read_text().splitlines() if line.startswith("| Reacher-Easy | SAC |")]) == 5
 
 
+def test_actors_table_adjusts_its_paired_tests_by_holm():
+    """The summary's paired old − today test per row, and beside it that p adjusted by Holm for all
+    the rows. By hand: row A differs by 1, 2, 3 (paired t = 2 / (1 / sqrt(3)) = 3.46, p = 0.0742);
+    row B by 10, 10.5, 11 (t = 10.5 / (0.5 / sqrt(3)) = 36.37, p = 0.000755; with 2 degrees of
+    freedom p = 1 - t / sqrt(2 + t^2)); Holm: B 2 x 0.000755 = 0.00151, A max(0.0742, 0.00151) = 0.0742."""
+    rows, means = [], {}
+    for task, diffs in (("walker-walk", [1.0, 2.0, 3.0]), ("reacher-easy", [10.0, 10.5, 11.0])):
+        for seed, d in enumerate(diffs):
+            f = f"{task}__sarc__s{seed}.npz"
+            rows.append(dict(task=task, algo="sarc", seed=seed, file=f, logged_test_return=900.0))
+            means[(f, "today")], means[(f, "legacy")] = 900.0 + seed, 900.0 + seed + d
+    head, _ = authors_actors.tables(rows, means, 10, 0)
+    assert "adjusted for the 2 tests" in head
+
+    def cells(label):
+        return [c.strip() for c in next(line for line in head.splitlines() if line.startswith(label)).strip("|").split("|")]
+    a, b = cells("| Walker-Walk | SARC |"), cells("| Reacher-Easy | SARC |")
+    assert a[7] == "2.0 (0.074)" and a[8] == "0.074"
+    assert b[7] == "10.5 (7.6e-04)" and b[8] == "0.002"
+    assert 2 * stats.paired(np.array([10.0, 10.5, 11.0]), np.zeros(3))[1] == pytest.approx(0.00151, abs=1e-5)
+
+
 def test_every_kept_run_names_a_commit_of_this_history_and_no_path_of_its_machine():
     """results/*/RUN/config.json: git_commit is a commit of this repository's history (the code the
     run ran), and args hold no logdir (a path of the machine it ran on)."""
