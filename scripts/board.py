@@ -10,6 +10,9 @@ ranking of the algorithms, ours beside theirs.
 A cell differs only where its adjusted p < 0.05 (bold). A cell with fewer than 2 runs on a side,
 or whose groups both have zero variance (e.g. every return 0), gets no test: it is shown, and not
 counted among the tests.
+Across tasks, per algorithm, the probability that a run of ours beats a run of theirs
+(rliable's probability of improvement, with Bonferroni-level stratified bootstrap intervals):
+where no single cell differs, it says whether the cells lean one way together.
 `--no-ranking` leaves the ranking out (e.g. for mean Q). Runs of another
 folder that stand in for a cell (fingerspin_legacy's 200k-step runs for table1_100k's finger-spin
 cells) are listed under the board with what their configs share.
@@ -78,6 +81,37 @@ def ranking(groups, ref, metric, step):
     return rows
 
 
+def improvement(groups, ref, metric, steps, n_boot):
+    """(rows, m): per algorithm, across the tasks both sides have, P(ours > theirs) at each step
+    (rliable's probability of improvement: per task the chance that a run of ours beats a run of
+    theirs, ties half, averaged over tasks) with a stratified bootstrap interval at the Bonferroni
+    level 1 - 0.05 / m for the m intervals of the table, so that together they hold at 95%. A cell
+    can be alike while every cell leans one way: this is the test of the lean."""
+    cells = {s: (summarise(groups, metric, s), summarise(ref, metric, s)) for s in steps}
+    exps = [e for e in rundirs.exps_of(groups)
+            if any((rundirs.reference_task(env), e) in cells[s][1] and (env, e) in cells[s][0]
+                   for env in rundirs.envs_of(groups) for s in steps)]
+    m = len(exps) * len(steps)
+    rows = []
+    for e in exps:
+        row = [rundirs.exp_label(e)]
+        for s in steps:
+            ours, theirs = cells[s]
+            both = [env for env in rundirs.envs_of(groups)
+                    if (env, e) in ours and (rundirs.reference_task(env), e) in theirs]
+            if not both:
+                row += ["–", "–", "0"]
+                continue
+            point, lo, hi = stats.prob_improvement([ours[(env, e)].values for env in both],
+                                                   [theirs[(rundirs.reference_task(env), e)].values for env in both],
+                                                   n_boot, conf=1 - ALPHA / m)
+            hit = lo > 0.5 or hi < 0.5
+            text = f"[{fmt_num(lo, 3)}, {fmt_num(hi, 3)}]"
+            row += [fmt_num(point, 3), f"**{text}**" if hit else text, str(len(both))]
+        rows.append(row)
+    return rows, m
+
+
 def stand_ins(runs, first):
     """Lines naming the runs that come from another folder than the first, each with the settings
     (config.json args, minus the ones a resume may change and the task and seed) it shares or not
@@ -131,10 +165,14 @@ def main(argv=None):
     p.add_argument("--rank-step", type=int, help="step of the ranking (default: the last --step)")
     p.add_argument("--digits", type=int, default=1, help="decimals of the means and stds (e.g. 4 for a loss)")
     p.add_argument("--no-ranking", action="store_true", help="leave out the ranking table")
+    p.add_argument("--bootstrap", type=int, default=2000, metavar="N",
+                   help="bootstrap resamples of the probability-of-improvement intervals")
     p.add_argument("--out", help="write to this file instead of stdout")
     args = p.parse_args(argv)
     if not 0 <= args.digits <= 12:
         p.error(f"--digits must be between 0 and 12, got {args.digits}")
+    if args.bootstrap < 100:
+        p.error(f"--bootstrap must be at least 100, got {args.bootstrap}")
     table.DIGITS = args.digits
     out = Markdown()
     try:
@@ -146,6 +184,7 @@ def main(argv=None):
         rows, n_tests, differ = board(groups, ref, args.metric, args.step)
         rank_step = args.rank_step or args.step[-1]
         ranks = ranking(groups, ref, args.metric, rank_step)
+        lean, m = improvement(groups, ref, args.metric, args.step, args.bootstrap)
     except (KeyError, FileNotFoundError) as e:
         p.exit(1, f"board.py: {e.args[0]}\n")
     if not rows:
@@ -160,6 +199,15 @@ def main(argv=None):
                "sides without variance).")
     parts = [out.table(f"{args.metric}: ours against the authors', mean ± std (n seeds), Welch's t-test, p adjusted "
                        f"for all {n_tests} tests of this board (Holm)", header, rows, [verdict])]
+    header = ["Algorithm"]
+    for s in args.step:
+        k = f"{s // 1000}k" if s % 1000 == 0 else f"{s:,}"
+        header += [f"{k} P(ours > authors')", f"{k} {100 * (1 - ALPHA / m):.1f}% CI", f"{k} tasks"]
+    parts.append(out.table(
+        f"{args.metric}, across tasks: the probability that a run of ours beats a run of the authors' (rliable's "
+        f"probability of improvement: per task over all pairs of seeds, ties half, then the mean over tasks; 0.5 = no "
+        f"lean), stratified bootstrap interval ({args.bootstrap} resamples) at {100 * (1 - ALPHA / m):.1f}% each, "
+        f"Bonferroni for the {m} intervals, so together 95%; bold where an interval excludes 0.5", header, lean))
     lines = stand_ins(runs, args.logdirs[0])
     if lines:
         parts.append("Runs from another folder standing in for their cells:\n\n" + "\n".join(lines))

@@ -156,6 +156,16 @@ def test_board_adjusts_every_p_of_the_board_by_holm_and_ranks_the_algorithms(tmp
     assert rows["SAC"][2:6] == ["0.0 ± 0.0 (3)", "0.0 ± 0.0 (3)", "–", "–"]
     assert rows["SAC"][9] == board.fmt_p(holm[("sac", 8000)])
     assert "1 of 4 cells differ from the authors' (Holm-adjusted p < 0.05 over the 3 tests made; 1 cells" in text
+    # across tasks, P(ours > theirs) over all pairs of seeds, ties half; 2 algorithms x 2 steps = 4 intervals,
+    # each at 1 - 0.05 / 4 = 98.75%. By hand: td3 at 4000, 11 beats 10; 13 beats 10, 12; 15 beats all: 6 / 9;
+    # at 8000 every pair: 1 (and every resample: [1, 1], excluding 0.5). sac at 4000, all ties: 0.5; at
+    # 8000, 52 beats 50, 58 beats 50, 71 beats all three: 5 / 9.
+    lean = {c[0]: c[1:] for c in ([x.strip() for x in line.strip("|").split("|")] for line in
+                                  text.split("across tasks")[1].splitlines() if line.startswith(("| TD3", "| SAC")))}
+    assert "98.8% each, Bonferroni for the 4 intervals" in text
+    assert lean["TD3"][0] == f"{6 / 9:.3f}" and lean["TD3"][2] == "1"
+    assert lean["TD3"][3:] == ["1.000", "**[1.000, 1.000]**", "1"]
+    assert lean["SAC"][:2] == ["0.500", "[0.500, 0.500]"] and lean["SAC"][3] == f"{5 / 9:.3f}"
     # one run of a cell: its mean and n, no std, no test
     one = tmp_path / "one"
     write_run(one, task, "td3", 0, [11, 300])
