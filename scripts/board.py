@@ -13,7 +13,9 @@ counted among the tests.
 Across tasks, per algorithm, the probability that a run of ours beats a run of theirs
 (rliable's probability of improvement, with Bonferroni-level stratified bootstrap intervals):
 where no single cell differs, it says whether the cells lean one way together.
-`--no-ranking` leaves the ranking out (e.g. for mean Q). Runs of another
+`--no-ranking` leaves the ranking out (e.g. for mean Q). `--spread` tests the spread over seeds
+instead of the mean (Brown-Forsythe), cell by cell with Holm: the authors' runs of a task share one
+environment stream (docs/reproduction.md), which leaves the task's randomness out of their spread. Runs of another
 folder that stand in for a cell (fingerspin_legacy's 200k-step runs for table1_100k's finger-spin
 cells) are listed under the board with what their configs share.
 """
@@ -39,14 +41,15 @@ def fmt_adjusted(a):
     return f"{a:.4f}" if np.isfinite(a) and a != ALPHA and text == fmt_p(ALPHA) else text
 
 
-def board(groups, ref, metric, steps):
+def board(groups, ref, metric, steps, test=stats.welch):
     """(rows, tests made, cells that differ): one row per (task, algorithm) our runs and the
-    reference both have; per step our cell, theirs, p and Holm's p over every test of the board."""
+    reference both have; per step our cell, theirs, p and Holm's p over every test of the board.
+    test(ours, theirs) -> (statistic, p): Welch's t-test of the means, or stats.spread."""
     keys = [(env, exp) for env, exp in groups if (rundirs.reference_task(env), exp) in ref]
     cells = {s: (summarise(groups, metric, s), summarise(ref, metric, s)) for s in steps}
     pairs = [(key, s, cells[s][0].get(key), cells[s][1].get((rundirs.reference_task(key[0]), key[1])))
              for key in keys for s in steps]
-    ps = [stats.welch(o.values, t.values)[1] if o is not None and t is not None else np.nan for _, _, o, t in pairs]
+    ps = [test(o.values, t.values)[1] if o is not None and t is not None else np.nan for _, _, o, t in pairs]
     adjusted = stats.holm(ps)
     rows, differ = {}, set()
     for (key, s, ours, theirs), p, a in zip(pairs, ps, adjusted):
@@ -58,6 +61,23 @@ def board(groups, ref, metric, steps):
              fmt_p(p), f"**{fmt_adjusted(a)}**" if hit else fmt_adjusted(a)])
     rows = list(rows.values())
     return rows, int(np.isfinite(adjusted).sum()), differ
+
+
+def step_label(s):
+    return f"{s // 1000}k" if s % 1000 == 0 else f"{s:,}"
+
+
+def wider(groups, ref, metric, steps):
+    """[(k, n)] per step: in k of the n cells both sides have (2 runs or more each), our std over
+    seeds is the larger."""
+    counts = []
+    for s in steps:
+        ours, theirs = summarise(groups, metric, s), summarise(ref, metric, s)
+        pairs = [(c, theirs[(rundirs.reference_task(env), e)]) for (env, e), c in ours.items()
+                 if (rundirs.reference_task(env), e) in theirs]
+        pairs = [(o, t) for o, t in pairs if o.n > 1 and t.n > 1]
+        counts.append((sum(o.std > t.std for o, t in pairs), len(pairs)))
+    return counts
 
 
 def ranking(groups, ref, metric, step):
@@ -165,6 +185,8 @@ def main(argv=None):
     p.add_argument("--rank-step", type=int, help="step of the ranking (default: the last --step)")
     p.add_argument("--digits", type=int, default=1, help="decimals of the means and stds (e.g. 4 for a loss)")
     p.add_argument("--no-ranking", action="store_true", help="leave out the ranking table")
+    p.add_argument("--spread", action="store_true", help="test the spread over seeds instead of the mean "
+                   "(Brown-Forsythe); the ranking and the across-task table are left out")
     p.add_argument("--bootstrap", type=int, default=2000, metavar="N",
                    help="bootstrap resamples of the probability-of-improvement intervals")
     p.add_argument("--out", help="write to this file instead of stdout")
@@ -181,7 +203,7 @@ def main(argv=None):
             p.exit(1, f"board.py: no runs with a progress.csv under {' '.join(args.logdirs)}\n")
         groups = rundirs.group_runs(runs)
         ref = rundirs.group_runs(rundirs.load_reference(args.reference, rundirs.reference_tasks(runs), args.algos))
-        rows, n_tests, differ = board(groups, ref, args.metric, args.step)
+        rows, n_tests, differ = board(groups, ref, args.metric, args.step, stats.spread if args.spread else stats.welch)
         rank_step = args.rank_step or args.step[-1]
         ranks = ranking(groups, ref, args.metric, rank_step)
         lean, m = improvement(groups, ref, args.metric, args.step, args.bootstrap)
@@ -191,27 +213,33 @@ def main(argv=None):
         p.exit(1, "board.py: no task and algorithm has runs both here and in the reference file\n")
     header = ["Task", "Algorithm"]
     for s in args.step:
-        k = f"{s // 1000}k" if s % 1000 == 0 else f"{s:,}"
-        header += [f"{k} ours", f"{k} authors'", f"{k} p", f"{k} p (Holm)"]
+        header += [f"{step_label(s)} ours", f"{step_label(s)} authors'", f"{step_label(s)} p", f"{step_label(s)} p (Holm)"]
     cells = len(rows) * len(args.step)
-    verdict = (f"{len(differ)} of {cells} cells differ from the authors' (Holm-adjusted p < {ALPHA} over the "
-               f"{n_tests} tests made; {cells - n_tests} cells without a test: fewer than 2 runs on a side, or both "
-               "sides without variance).")
-    parts = [out.table(f"{args.metric}: ours against the authors', mean ± std (n seeds), Welch's t-test, p adjusted "
+    what = "in spread" if args.spread else ""
+    verdict = (f"{len(differ)} of {cells} cells differ from the authors'{' ' + what if what else ''} (Holm-adjusted "
+               f"p < {ALPHA} over the {n_tests} tests made; {cells - n_tests} cells without a test: fewer than 2 runs "
+               "on a side, or both sides without variance).")
+    test = ("the Brown-Forsythe test of equal spread over seeds" if args.spread else "Welch's t-test")
+    parts = [out.table(f"{args.metric}: ours against the authors', mean ± std (n seeds), {test}, p adjusted "
                        f"for all {n_tests} tests of this board (Holm)", header, rows, [verdict])]
-    header = ["Algorithm"]
-    for s in args.step:
-        k = f"{s // 1000}k" if s % 1000 == 0 else f"{s:,}"
-        header += [f"{k} P(ours > authors')", f"{k} {100 * (1 - ALPHA / m):.1f}% CI", f"{k} tasks"]
-    parts.append(out.table(
-        f"{args.metric}, across tasks: the probability that a run of ours beats a run of the authors' (rliable's "
-        f"probability of improvement: per task over all pairs of seeds, ties half, then the mean over tasks; 0.5 = no "
-        f"lean), stratified bootstrap interval ({args.bootstrap} resamples) at {100 * (1 - ALPHA / m):.1f}% each, "
-        f"Bonferroni for the {m} intervals, so together 95%; bold where an interval excludes 0.5", header, lean))
+    if args.spread:
+        parts.append("Our std over seeds is the larger: " + "; ".join(
+            f"at {s:,} in {k} of {n} cells" for s, (k, n) in zip(args.step, wider(groups, ref, args.metric, args.step)))
+            + ".")
+    else:
+        header = ["Algorithm"]
+        level = f"{100 * (1 - ALPHA / m):.1f}%"
+        for s in args.step:
+            header += [f"{step_label(s)} P(ours > authors')", f"{step_label(s)} {level} CI", f"{step_label(s)} tasks"]
+        parts.append(out.table(
+            f"{args.metric}, across tasks: the probability that a run of ours beats a run of the authors' (rliable's "
+            f"probability of improvement: per task over all pairs of seeds, ties half, then the mean over tasks; 0.5 = "
+            f"no lean), stratified bootstrap interval ({args.bootstrap} resamples) at {level} each, Bonferroni for the "
+            f"{m} intervals, so together 95%; bold where an interval excludes 0.5", header, lean))
     lines = stand_ins(runs, args.logdirs[0])
     if lines:
         parts.append("Runs from another folder standing in for their cells:\n\n" + "\n".join(lines))
-    if not args.no_ranking:
+    if not (args.no_ranking or args.spread):
         parts.append(out.table(f"{args.metric} at step {rank_step:,}: the algorithms of each task by mean, best first",
                                ["Task", "ours", "authors'", "same order"], ranks))
     emit("\n\n".join(parts), args.out)

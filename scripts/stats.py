@@ -1,5 +1,5 @@
 """Statistics for comparing algorithms over seeds, with numpy and scipy only (no rliable):
-Welch's and the paired t-test, a bootstrap interval of a difference of means, Holm's adjustment
+Welch's and the paired t-test, the Brown-Forsythe test of equal spread, a bootstrap interval of a difference of means, Holm's adjustment
 of many p-values, and across tasks the interquartile mean (IQM) of normalised scores and the
 probability of improvement, each with a stratified bootstrap interval (the estimators and the
 bootstrap of Agarwal et al. 2021, "Deep RL at the edge of the statistical precipice", which
@@ -22,6 +22,16 @@ def welch(a, b):
     if len(a) < 2 or len(b) < 2 or (a.std() == 0 and b.std() == 0):
         return float("nan"), float("nan")
     res = _stats.ttest_ind(a, b, equal_var=False)
+    return float(res.statistic), float(res.pvalue)
+
+
+def spread(a, b):
+    """The Brown-Forsythe test of equal spread (Levene's test on the absolute deviations from each
+    group's median): (W, p); NaNs when a group has fewer than 2 values or both have zero variance."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if len(a) < 2 or len(b) < 2 or (a.std() == 0 and b.std() == 0):
+        return float("nan"), float("nan")
+    res = _stats.levene(a, b, center="median")
     return float(res.statistic), float(res.pvalue)
 
 

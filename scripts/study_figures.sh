@@ -69,6 +69,10 @@ if [[ -d $T ]]; then
       --no-ranking --out $RP/early_mean_q.md
   python scripts/board.py $T --algos td3 ddpg --metric qf_loss --reference $REF --step 4000 8000 20000 --digits 4 \
       --no-ranking --out $RP/early_qf_loss.md
+  # the spread over seeds, ours against theirs (whose runs of a task share one env stream)
+  python scripts/board.py $T --algos td3 ddpg --metric qf_loss --reference $REF --step 4000 8000 20000 --digits 4 \
+      --spread --out $RP/early_qf_loss_spread.md
+  python scripts/board.py $T --algos td3 ddpg --reference $REF --step 40000 100000 --spread --out $RP/spread_return.md
   # sac and sarc on today's physics (results/mechanism, results/fingerspin) beside the old inertia
   python scripts/table.py results/mechanism results/fingerspin $T $FL --algos sac sarc \
       --envs 'walker-stand*' 'cheetah-run*' 'finger-spin*' --step 40000 100000 --reference $REF --out $RP/physics.md

@@ -178,6 +178,33 @@ def test_board_adjusts_every_p_of_the_board_by_holm_and_ranks_the_algorithms(tmp
         "Walker-Stand (legacy inertia)", "TD3 310.0 > SAC 60.3", "TD3 110.0 > SAC 60.0", "yes"]
 
 
+def test_spread_is_brown_forsythe_by_hand_and_the_spread_board_counts_the_wider_side(tmp_path):
+    """Brown-Forsythe: one-way ANOVA on |x - median of its group|. a = 1, 2, 3, 4, 10 (median 3):
+    deviations 2, 1, 0, 1, 7 (mean 2.2); b = 5, 5, 6, 5, 4 (median 5): 0, 0, 1, 0, 1 (mean 0.4);
+    grand mean 1.3; between 5 (0.9^2 + 0.9^2) = 8.1 on 1 df, within 30.8 + 1.2 = 32 on 8 df:
+    W = 8.1 / (32 / 8) = 2.025."""
+    from scipy.stats import f
+    w, p = stats.spread([1, 2, 3, 4, 10], [5, 5, 6, 5, 4])
+    assert w == pytest.approx(2.025) and p == pytest.approx(f.sf(2.025, 1, 8))
+    assert np.isnan(stats.spread([1, 2], [3])[1]) and np.isnan(stats.spread([1, 1], [2, 2])[1])
+    # the board: ours spread 1, 2, 30 at 4000 (std 16.5) against theirs 10, 12, 14 (std 2): wider;
+    # at 8000 ours 300, 310, 320 against 100, 110, 120: equal (not the larger)
+    ref = write_reference(tmp_path / "ref.csv", {("walker-stand", "td3"): [[10, 100], [12, 110], [14, 120]]})
+    for seed, returns in enumerate([[1, 300], [2, 310], [30, 320]]):
+        write_run(tmp_path / "main", "walker-stand-legacyinertia", "td3", seed, returns)
+    out = tmp_path / "spread.md"
+    with contextlib.redirect_stdout(io.StringIO()):
+        board.main([str(tmp_path / "main"), "--reference", str(ref), "--step", "4000", "8000", "--spread", "--out", str(out)])
+    text = out.read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| Walker-Stand (legacy inertia) | TD3 |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[4] == board.fmt_p(stats.spread([1, 2, 30], [10, 12, 14])[1])
+    assert cells[8] == board.fmt_p(1.0)  # equal deviations: W = 0, p = 1
+    assert "Brown-Forsythe test of equal spread" in text and "cells differ from the authors' in spread" in text
+    assert "Our std over seeds is the larger: at 4,000 in 1 of 1 cells; at 8,000 in 0 of 1 cells." in text
+    assert "P(ours > authors')" not in text and " > " not in text.split("Our std")[1]
+
+
 def test_an_adjusted_p_is_never_printed_on_the_threshold():
     assert board.fmt_adjusted(0.0497) == "0.0497" and board.fmt_adjusted(0.0503) == "0.0503"
     assert board.fmt_adjusted(0.05) == "0.050" and board.fmt_adjusted(0.2) == "0.200"
