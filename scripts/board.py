@@ -56,9 +56,12 @@ def board(groups, ref, metric, steps, test=stats.welch):
         hit = np.isfinite(a) and a < ALPHA
         if hit:
             differ.add((key, s))
-        rows.setdefault(key, [rundirs.env_label(key[0]), rundirs.exp_label(key[1])]).extend(
-            ["–" if ours is None else cell_text(ours), "–" if theirs is None else cell_text(theirs),
-             fmt_p(p), f"**{fmt_adjusted(a)}**" if hit else fmt_adjusted(a)])
+        row = rows.setdefault(key, [rundirs.env_label(key[0]), rundirs.exp_label(key[1])])
+        row += ["–" if ours is None else cell_text(ours), "–" if theirs is None else cell_text(theirs)]
+        if test is stats.spread:  # the ratio of the stds, which the rounded cells may hide
+            row.append(fmt_num(ours.std / theirs.std, 1) if ours is not None and theirs is not None
+                       and ours.n > 1 and theirs.n > 1 and theirs.std > 0 else "–")
+        row += [fmt_p(p), f"**{fmt_adjusted(a)}**" if hit else fmt_adjusted(a)]
     rows = list(rows.values())
     return rows, int(np.isfinite(adjusted).sum()), differ
 
@@ -213,13 +216,15 @@ def main(argv=None):
         p.exit(1, "board.py: no task and algorithm has runs both here and in the reference file\n")
     header = ["Task", "Algorithm"]
     for s in args.step:
-        header += [f"{step_label(s)} ours", f"{step_label(s)} authors'", f"{step_label(s)} p", f"{step_label(s)} p (Holm)"]
+        header += [f"{step_label(s)} ours", f"{step_label(s)} authors'"] + ([f"{step_label(s)} std ratio"] if args.spread else [])
+        header += [f"{step_label(s)} p", f"{step_label(s)} p (Holm)"]
     cells = len(rows) * len(args.step)
     what = "in spread" if args.spread else ""
     verdict = (f"{len(differ)} of {cells} cells differ from the authors'{' ' + what if what else ''} (Holm-adjusted "
                f"p < {ALPHA} over the {n_tests} tests made; {cells - n_tests} cells without a test: fewer than 2 runs "
                "on a side, or both sides without variance).")
-    test = ("the Brown-Forsythe test of equal spread over seeds" if args.spread else "Welch's t-test")
+    test = ("std ratio ours / theirs, the Brown-Forsythe test of equal spread over seeds" if args.spread
+            else "Welch's t-test")
     parts = [out.table(f"{args.metric}: ours against the authors', mean ± std (n seeds), {test}, p adjusted "
                        f"for all {n_tests} tests of this board (Holm)", header, rows, [verdict])]
     if args.spread:

@@ -187,7 +187,7 @@ def test_spread_is_brown_forsythe_by_hand_and_the_spread_board_counts_the_wider_
     w, p = stats.spread([1, 2, 3, 4, 10], [5, 5, 6, 5, 4])
     assert w == pytest.approx(2.025) and p == pytest.approx(f.sf(2.025, 1, 8))
     assert np.isnan(stats.spread([1, 2], [3])[1]) and np.isnan(stats.spread([1, 1], [2, 2])[1])
-    # the board: ours spread 1, 2, 30 at 4000 (std 16.5) against theirs 10, 12, 14 (std 2): wider;
+    # the board: ours spread 1, 2, 30 at 4000 (std 16.4) against theirs 10, 12, 14 (std 2): wider;
     # at 8000 ours 300, 310, 320 against 100, 110, 120: equal (not the larger)
     ref = write_reference(tmp_path / "ref.csv", {("walker-stand", "td3"): [[10, 100], [12, 110], [14, 120]]})
     for seed, returns in enumerate([[1, 300], [2, 310], [30, 320]]):
@@ -198,8 +198,9 @@ def test_spread_is_brown_forsythe_by_hand_and_the_spread_board_counts_the_wider_
     text = out.read_text()
     row = next(line for line in text.splitlines() if line.startswith("| Walker-Stand (legacy inertia) | TD3 |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[4] == board.fmt_p(stats.spread([1, 2, 30], [10, 12, 14])[1])
-    assert cells[8] == board.fmt_p(1.0)  # equal deviations: W = 0, p = 1
+    assert cells[4] == f"{np.std([1, 2, 30]) / np.std([10, 12, 14]):.1f}" == "8.2"  # the std ratio (ddof cancels)
+    assert cells[5] == board.fmt_p(stats.spread([1, 2, 30], [10, 12, 14])[1])
+    assert cells[9:11] == ["1.0", board.fmt_p(1.0)]  # equal deviations: W = 0, p = 1
     assert "Brown-Forsythe test of equal spread" in text and "cells differ from the authors' in spread" in text
     assert "Our std over seeds is the larger: at 4,000 in 1 of 1 cells; at 8,000 in 0 of 1 cells." in text
     assert "P(ours > authors')" not in text and " > " not in text.split("Our std")[1]
