@@ -105,11 +105,11 @@ def ranking(groups, ref, metric, step):
 
 
 def improvement(groups, ref, metric, steps, n_boot):
-    """(rows, m): per algorithm, across the tasks both sides have, P(ours > theirs) at each step
-    (rliable's probability of improvement: per task the chance that a run of ours beats a run of
-    theirs, ties half, averaged over tasks) with a stratified bootstrap interval at the Bonferroni
-    level 1 - 0.05 / m for the m intervals of the table, so that together they hold at 95%. A cell
-    can be alike while every cell leans one way: this is the test of the lean."""
+    """(rows, m): per algorithm, across the tasks both sides have (2 runs or more each),
+    P(ours > theirs) at each step (rliable's probability of improvement: per task the chance that
+    a run of ours beats a run of theirs, ties half, averaged over tasks) with a stratified
+    bootstrap interval at the Bonferroni level 1 - 0.05 / m for the m intervals of the table, so
+    that together they hold at 95%. A cell can be alike while every cell leans one way: this is the test of the lean."""
     cells = {s: (summarise(groups, metric, s), summarise(ref, metric, s)) for s in steps}
     exps = [e for e in rundirs.exps_of(groups)
             if any((rundirs.reference_task(env), e) in cells[s][1] and (env, e) in cells[s][0]
@@ -120,8 +120,10 @@ def improvement(groups, ref, metric, steps, n_boot):
         row = [rundirs.exp_label(e)]
         for s in steps:
             ours, theirs = cells[s]
+            # a task with one run on a side would add a point the bootstrap cannot vary: left out
             both = [env for env in rundirs.envs_of(groups)
-                    if (env, e) in ours and (rundirs.reference_task(env), e) in theirs]
+                    if (env, e) in ours and (rundirs.reference_task(env), e) in theirs
+                    and ours[(env, e)].n > 1 and theirs[(rundirs.reference_task(env), e)].n > 1]
             if not both:
                 row += ["–", "–", "0"]
                 continue
@@ -238,8 +240,8 @@ def main(argv=None):
             header += [f"{step_label(s)} P(ours > authors')", f"{step_label(s)} {level} CI", f"{step_label(s)} tasks"]
         parts.append(out.table(
             f"{args.metric}, across tasks: the probability that a run of ours beats a run of the authors' (rliable's "
-            f"probability of improvement: per task over all pairs of seeds, ties half, then the mean over tasks; 0.5 = "
-            f"no lean), stratified bootstrap interval ({args.bootstrap} resamples) at {level} each, Bonferroni for the "
+            f"probability of improvement: per task over all pairs of seeds, ties half, then the mean over the tasks "
+            f"with 2 runs or more a side; 0.5 = no lean), stratified bootstrap interval ({args.bootstrap} resamples) at {level} each, Bonferroni for the "
             f"{m} intervals, so together 95%; bold where an interval excludes 0.5", header, lean))
     lines = stand_ins(runs, args.logdirs[0])
     if lines:

@@ -172,6 +172,7 @@ def test_board_adjusts_every_p_of_the_board_by_holm_and_ranks_the_algorithms(tmp
     with contextlib.redirect_stdout(io.StringIO()):
         board.main([str(one), "--reference", str(ref), "--step", "8000", "--out", str(out)])
     assert "| Walker-Stand (legacy inertia) | TD3 | 300.0 (1) | 110.0 ± 10.0 (3) | – | – |" in out.read_text()
+    assert "| TD3 | – | – | 0 |" in out.read_text()  # nor a probability of improvement the bootstrap cannot vary
     assert "other/walker-stand-legacyinertia__sac__s{2}` (8,000 steps): **settings differ: alpha**" in text
     rank = next(line for line in text.splitlines() if line.startswith("| Walker-Stand (legacy inertia) |") and " > " in line)
     assert [c.strip() for c in rank.strip("|").split("|")] == [
