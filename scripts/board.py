@@ -109,7 +109,8 @@ def improvement(groups, ref, metric, steps, n_boot):
     P(ours > theirs) at each step (rliable's probability of improvement: per task the chance that
     a run of ours beats a run of theirs, ties half, averaged over tasks) with a stratified
     bootstrap interval at the Bonferroni level 1 - 0.05 / m for the m intervals of the table, so
-    that together they hold at 95%. A cell can be alike while every cell leans one way: this is the test of the lean."""
+    that together they hold at 95%. A cell can be alike while every cell leans one way: this is
+    the test of the lean."""
     cells = {s: (summarise(groups, metric, s), summarise(ref, metric, s)) for s in steps}
     exps = [e for e in rundirs.exps_of(groups)
             if any((rundirs.reference_task(env), e) in cells[s][1] and (env, e) in cells[s][0]
@@ -218,8 +219,8 @@ def main(argv=None):
         p.exit(1, "board.py: no task and algorithm has runs both here and in the reference file\n")
     header = ["Task", "Algorithm"]
     for s in args.step:
-        header += [f"{step_label(s)} ours", f"{step_label(s)} authors'"] + ([f"{step_label(s)} std ratio"] if args.spread else [])
-        header += [f"{step_label(s)} p", f"{step_label(s)} p (Holm)"]
+        k = step_label(s)
+        header += [f"{k} ours", f"{k} authors'"] + ([f"{k} std ratio"] if args.spread else []) + [f"{k} p", f"{k} p (Holm)"]
     cells = len(rows) * len(args.step)
     what = "in spread" if args.spread else ""
     verdict = (f"{len(differ)} of {cells} cells differ from the authors'{' ' + what if what else ''} (Holm-adjusted "
@@ -241,8 +242,9 @@ def main(argv=None):
         parts.append(out.table(
             f"{args.metric}, across tasks: the probability that a run of ours beats a run of the authors' (rliable's "
             f"probability of improvement: per task over all pairs of seeds, ties half, then the mean over the tasks "
-            f"with 2 runs or more a side; 0.5 = no lean), stratified bootstrap interval ({args.bootstrap} resamples) at {level} each, Bonferroni for the "
-            f"{m} intervals, so together 95%; bold where an interval excludes 0.5", header, lean))
+            f"with 2 runs or more a side; 0.5 = no lean), stratified bootstrap interval ({args.bootstrap} resamples) "
+            f"at {level} each, Bonferroni for the {m} intervals, so together 95%; bold where an interval excludes 0.5",
+            header, lean))
     lines = stand_ins(runs, args.logdirs[0])
     if lines:
         parts.append("Runs from another folder standing in for their cells:\n\n" + "\n".join(lines))

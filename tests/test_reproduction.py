@@ -82,7 +82,8 @@ def test_actors_table_adjusts_its_paired_tests_by_holm():
     assert "adjusted for the 2 tests" in head
 
     def cells(label):
-        return [c.strip() for c in next(line for line in head.splitlines() if line.startswith(label)).strip("|").split("|")]
+        line = next(line for line in head.splitlines() if line.startswith(label))
+        return [c.strip() for c in line.strip("|").split("|")]
     a, b = cells("| Walker-Walk | SARC |"), cells("| Reacher-Easy | SARC |")
     assert a[7] == "2.0 (0.074)" and a[8] == "0.074"
     assert b[7] == "10.5 (7.6e-04)" and b[8] == "0.002"
@@ -195,7 +196,8 @@ def test_spread_is_brown_forsythe_by_hand_and_the_spread_board_counts_the_wider_
         write_run(tmp_path / "main", "walker-stand-legacyinertia", "td3", seed, returns)
     out = tmp_path / "spread.md"
     with contextlib.redirect_stdout(io.StringIO()):
-        board.main([str(tmp_path / "main"), "--reference", str(ref), "--step", "4000", "8000", "--spread", "--out", str(out)])
+        board.main([str(tmp_path / "main"), "--reference", str(ref), "--step", "4000", "8000", "--spread",
+                    "--out", str(out)])
     text = out.read_text()
     row = next(line for line in text.splitlines() if line.startswith("| Walker-Stand (legacy inertia) | TD3 |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
