@@ -220,7 +220,8 @@ def main(argv=None):
     header = ["Task", "Algorithm"]
     for s in args.step:
         k = step_label(s)
-        header += [f"{k} ours", f"{k} authors'"] + ([f"{k} std ratio"] if args.spread else []) + [f"{k} p", f"{k} p (Holm)"]
+        ratio = [f"{k} std ratio"] if args.spread else []
+        header += [f"{k} ours", f"{k} authors'", *ratio, f"{k} p", f"{k} p (Holm)"]
     cells = len(rows) * len(args.step)
     what = "in spread" if args.spread else ""
     verdict = (f"{len(differ)} of {cells} cells differ from the authors'{' ' + what if what else ''} (Holm-adjusted "

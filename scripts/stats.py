@@ -1,6 +1,6 @@
 """Statistics for comparing algorithms over seeds, with numpy and scipy only (no rliable):
-Welch's and the paired t-test, the Brown-Forsythe test of equal spread, a bootstrap interval of a difference of means, Holm's adjustment
-of many p-values, and across tasks the interquartile mean (IQM) of normalised scores and the
+Welch's and the paired t-test, the Brown-Forsythe test of equal spread, a bootstrap interval of
+a difference of means, Holm's adjustment of many p-values, and across tasks the interquartile mean (IQM) of normalised scores and the
 probability of improvement, each with a stratified bootstrap interval (the estimators and the
 bootstrap of Agarwal et al. 2021, "Deep RL at the edge of the statistical precipice", which
 rliable implements).
