@@ -32,6 +32,7 @@ import table
 from table import Markdown, cell_text, emit, fmt_num, fmt_p, summarise
 
 ALPHA = 0.05
+MIN_RUNS_LEAN = 3  # runs a side for a task to count in the across-task probability of improvement
 
 
 def fmt_adjusted(a):
@@ -105,7 +106,7 @@ def ranking(groups, ref, metric, step):
 
 
 def improvement(groups, ref, metric, steps, n_boot):
-    """(rows, m): per algorithm, across the tasks both sides have (2 runs or more each),
+    """(rows, m): per algorithm, across the tasks both sides have (3 runs or more each),
     P(ours > theirs) at each step (rliable's probability of improvement: per task the chance that
     a run of ours beats a run of theirs, ties half, averaged over tasks) with a stratified
     bootstrap interval at the Bonferroni level 1 - 0.05 / m for the m intervals of the table, so
@@ -121,10 +122,11 @@ def improvement(groups, ref, metric, steps, n_boot):
         row = [rundirs.exp_label(e)]
         for s in steps:
             ours, theirs = cells[s]
-            # a task with one run on a side would add a point the bootstrap cannot vary: left out
+            # a task with fewer than 3 runs on a side is left out: the bootstrap can hardly vary
+            # them (2 runs have 3 distinct resamples), and the interval would look tighter than it is
             both = [env for env in rundirs.envs_of(groups)
                     if (env, e) in ours and (rundirs.reference_task(env), e) in theirs
-                    and ours[(env, e)].n > 1 and theirs[(rundirs.reference_task(env), e)].n > 1]
+                    and min(ours[(env, e)].n, theirs[(rundirs.reference_task(env), e)].n) >= MIN_RUNS_LEAN]
             if not both:
                 row += ["–", "–", "0"]
                 continue
@@ -243,8 +245,8 @@ def main(argv=None):
         parts.append(out.table(
             f"{args.metric}, across tasks: the probability that a run of ours beats a run of the authors' (rliable's "
             f"probability of improvement: per task over all pairs of seeds, ties half, then the mean over the tasks "
-            f"with 2 runs or more a side; 0.5 = no lean), stratified bootstrap interval ({args.bootstrap} resamples) "
-            f"at {level} each, Bonferroni for the {m} intervals, so together 95%; bold where an interval excludes 0.5",
+            f"with {MIN_RUNS_LEAN} runs or more a side; 0.5 = no lean), stratified bootstrap interval "
+            f"({args.bootstrap} resamples) at {level} each, Bonferroni for the {m} intervals, so together 95%; bold where an interval excludes 0.5",
             header, lean))
     lines = stand_ins(runs, args.logdirs[0])
     if lines:

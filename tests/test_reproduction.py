@@ -174,6 +174,12 @@ def test_board_adjusts_every_p_of_the_board_by_holm_and_ranks_the_algorithms(tmp
         board.main([str(one), "--reference", str(ref), "--step", "8000", "--out", str(out)])
     assert "| Walker-Stand (legacy inertia) | TD3 | 300.0 (1) | 110.0 ± 10.0 (3) | – | – |" in out.read_text()
     assert "| TD3 | – | – | 0 |" in out.read_text()  # nor a probability of improvement the bootstrap cannot vary
+    two = tmp_path / "two"
+    for seed, returns in enumerate([[11, 300], [13, 310]]):
+        write_run(two, task, "td3", seed, returns)
+    with contextlib.redirect_stdout(io.StringIO()):
+        board.main([str(two), "--reference", str(ref), "--step", "8000", "--out", str(out)])
+    assert "| TD3 | – | – | 0 |" in out.read_text() and "with 3 runs or more a side" in out.read_text()
     assert "other/walker-stand-legacyinertia__sac__s{2}` (8,000 steps): **settings differ: alpha**" in text
     rank = next(line for line in text.splitlines() if line.startswith("| Walker-Stand (legacy inertia) |") and " > " in line)
     assert [c.strip() for c in rank.strip("|").split("|")] == [
