@@ -246,7 +246,8 @@ def main(argv=None):
             f"{args.metric}, across tasks: the probability that a run of ours beats a run of the authors' (rliable's "
             f"probability of improvement: per task over all pairs of seeds, ties half, then the mean over the tasks "
             f"with {MIN_RUNS_LEAN} runs or more a side; 0.5 = no lean), stratified bootstrap interval "
-            f"({args.bootstrap} resamples) at {level} each, Bonferroni for the {m} intervals, so together 95%; bold where an interval excludes 0.5",
+            f"({args.bootstrap} resamples) at {level} each, Bonferroni for the {m} intervals, so together 95%; "
+            "bold where an interval excludes 0.5",
             header, lean))
     lines = stand_ins(runs, args.logdirs[0])
     if lines:
