@@ -42,12 +42,17 @@ def fmt_adjusted(a):
     return f"{a:.4f}" if np.isfinite(a) and a != ALPHA and text == fmt_p(ALPHA) else text
 
 
+def both_sides(groups, ref, metric, step):
+    """(our cells, the reference's cells) at step."""
+    return summarise(groups, metric, step), summarise(ref, metric, step)
+
+
 def board(groups, ref, metric, steps, test=stats.welch):
     """(rows, tests made, cells that differ): one row per (task, algorithm) our runs and the
     reference both have; per step our cell, theirs, p and Holm's p over every test of the board.
     test(ours, theirs) -> (statistic, p): Welch's t-test of the means, or stats.spread."""
     keys = [(env, exp) for env, exp in groups if (rundirs.reference_task(env), exp) in ref]
-    cells = {s: (summarise(groups, metric, s), summarise(ref, metric, s)) for s in steps}
+    cells = {s: both_sides(groups, ref, metric, s) for s in steps}
     pairs = [(key, s, cells[s][0].get(key), cells[s][1].get((rundirs.reference_task(key[0]), key[1])))
              for key in keys for s in steps]
     ps = [test(o.values, t.values)[1] if o is not None and t is not None else np.nan for _, _, o, t in pairs]
@@ -76,7 +81,7 @@ def wider(groups, ref, metric, steps):
     seeds is the larger."""
     counts = []
     for s in steps:
-        ours, theirs = summarise(groups, metric, s), summarise(ref, metric, s)
+        ours, theirs = both_sides(groups, ref, metric, s)
         pairs = [(c, theirs[(rundirs.reference_task(env), e)]) for (env, e), c in ours.items()
                  if (rundirs.reference_task(env), e) in theirs]
         pairs = [(o, t) for o, t in pairs if o.n > 1 and t.n > 1]
@@ -86,7 +91,7 @@ def wider(groups, ref, metric, steps):
 
 def ranking(groups, ref, metric, step):
     """One row per task: the algorithms by mean at step, best first, ours and theirs."""
-    ours, theirs = summarise(groups, metric, step), summarise(ref, metric, step)
+    ours, theirs = both_sides(groups, ref, metric, step)
     rows = []
     for env in rundirs.envs_of(groups):
         exps = [e for e in rundirs.exps_of(groups) if (env, e) in ours and (rundirs.reference_task(env), e) in theirs]
@@ -112,7 +117,7 @@ def improvement(groups, ref, metric, steps, n_boot):
     bootstrap interval at the Bonferroni level 1 - 0.05 / m for the m intervals of the table, so
     that together they hold at 95%. A cell can be alike while every cell leans one way: this is
     the test of the lean."""
-    cells = {s: (summarise(groups, metric, s), summarise(ref, metric, s)) for s in steps}
+    cells = {s: both_sides(groups, ref, metric, s) for s in steps}
     exps = [e for e in rundirs.exps_of(groups)
             if any((rundirs.reference_task(env), e) in cells[s][1] and (env, e) in cells[s][0]
                    for env in rundirs.envs_of(groups) for s in steps)]
