@@ -128,6 +128,8 @@ STUDIES = {
     "table1_100k": (OLD, "100000", {a: (a, ["--checkpoint-every", "20000"]) for a in ("sarc", "sac", "td3", "ddpg")}),
     "envseed1": ([OLD[1], OLD[4]], "100000", {f"{a}_envseed1": (a, ["--env-seed", "1", "--checkpoint-every", "20000"])
                                                for a in ("td3", "ddpg")}),
+    "envseed1_reacherhard": ([OLD[5]], "100000", {f"{a}_envseed1": (a, ["--env-seed", "1", "--checkpoint-every", "20000"])
+                                                   for a in ("sac", "sarc")}),
     "autotune6": (OLD, "100000", {f"{a}_autotune": (a, ["--autotune", "--checkpoint-every", "20000"]) for a in ("sac", "sarc")}),
     "mechanism": (["walker-stand", "cheetah-run"], "100000",
                   {"sac": ("sac", []), "sarc": ("sarc", []), "sarc_kink0": ("sarc", ["--kink-grad", "0"]),
