@@ -4,6 +4,7 @@
     python scripts/enjoy.py runs/walker-stand__sarc__s0                    # 1 episode, its return
     python scripts/enjoy.py runs/walker-stand__sarc__s0 --episodes 3 --video walker.mp4
     python scripts/enjoy.py runs/walker-stand__sarc__s0 --checkpoint       # a run still going
+    python scripts/enjoy.py runs/reacher-hard__sarc__s0 --seed 777 --episodes 30   # actors on one set of episodes
 
 The actor is rebuilt from the run's config.json (sarc.py, sac.py, td3.py or ddpg.py) and loaded
 from final_model.pt, from the latest checkpoint (--checkpoint) or from --model FILE. Model files
@@ -17,6 +18,7 @@ import argparse
 import importlib
 import json
 import os
+import statistics
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -99,6 +101,7 @@ def main(argv=None):
             raise runlib.RunError(f"{source} does not fit the run's networks ({str(e).splitlines()[0][:160]})")
         print(f"{config['algo']}.py on {run_args['env']}, weights from {source}")
         frames = [] if args.video else None
+        returns = []
         for i in range(args.episodes):
             o, _ = env.reset()
             ep_ret, ep_len, done = 0.0, 0, False
@@ -109,6 +112,10 @@ def main(argv=None):
                 if frames is not None:
                     frames.append(env.render())
             print(f"episode {i + 1}: return {ep_ret:.1f}, length {ep_len}", flush=True)
+            returns.append(ep_ret)
+        if len(returns) > 1:
+            print(f"mean return over {len(returns)} episodes: {statistics.mean(returns):.1f} "
+                  f"(std {statistics.stdev(returns):.1f})")
         if frames is not None:
             try:
                 runlib.write_video(args.video, frames, envs.frames_per_second(env))

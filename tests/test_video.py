@@ -1,6 +1,7 @@
 """Videos (issue 16): envs render frames headless; --video-every records test episodes in the
 evaluation process without changing any number; scripts/enjoy.py replays a run's actor."""
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -102,6 +103,9 @@ def test_enjoy_prints_returns_and_writes_one_video(video_run, tmp_path):
     assert p.returncode == 0, p.stderr
     lines = [line for line in p.stdout.splitlines() if line.startswith("episode")]
     assert [line.split("length ")[1] for line in lines] == ["25", "25"]
+    returns = [float(line.split("return ")[1].split(",")[0]) for line in lines]  # printed to 0.1
+    mean, std = map(float, re.search(r"^mean return over 2 episodes: (\S+) \(std (\S+)\)$", p.stdout, re.M).groups())
+    assert mean == pytest.approx(np.mean(returns), abs=0.1) and std == pytest.approx(np.std(returns, ddof=1), abs=0.15)
     assert_real_frames(read_video(tmp_path / "out" / "w.mp4"), n=50)
     assert p.stderr == ""  # headless: no display warnings
     # the latest checkpoint of a finished run holds the final weights: the same returns
