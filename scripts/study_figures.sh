@@ -56,6 +56,7 @@ fi
 RP=docs/reproduction
 T=results/table1_100k
 FL=results/fingerspin_legacy
+E=results/envseed1_reacherhard
 mkdir -p "$RP"
 if [[ -d $T ]]; then
   python scripts/plot.py $T $FL --algos sac sarc td3 ddpg --reference $REF --max-step 100000 --out $RP/table1_100k.png
@@ -73,6 +74,15 @@ if [[ -d $T ]]; then
   python scripts/board.py $T --algos td3 ddpg --metric qf_loss --reference $REF --step 4000 8000 20000 --digits 4 \
       --spread --out $RP/early_qf_loss_spread.md
   python scripts/board.py $T --algos td3 ddpg --reference $REF --step 40000 100000 --spread --out $RP/spread_return.md
+  # the cell that differs, reacher-hard: sac and sarc with the authors' one env stream (--env-seed 1)
+  if [[ -d $E ]]; then
+    python scripts/table.py $E $T --algos sarc sarc_envseed1 --envs 'reacher-hard*' --step 40000 100000 --reference $REF \
+        --against sarc --stats --compare sarc_envseed1 sarc --bootstrap 2000 --out $RP/envseed1_sarc.md
+    python scripts/table.py $E $T --algos sac sac_envseed1 --envs 'reacher-hard*' --step 40000 100000 --reference $REF \
+        --against sac --stats --compare sac_envseed1 sac --bootstrap 2000 --out $RP/envseed1_sac.md
+    python scripts/plot.py $E $T --algos sac sarc sac_envseed1 sarc_envseed1 --envs 'reacher-hard*' --reference $REF \
+        --max-step 100000 --out $RP/envseed1_reacherhard.png
+  fi
   # sac and sarc on today's physics (results/mechanism, results/fingerspin) beside the old inertia
   python scripts/table.py results/mechanism results/fingerspin $T $FL --algos sac sarc \
       --envs 'walker-stand*' 'cheetah-run*' 'finger-spin*' --step 40000 100000 --reference $REF --out $RP/physics.md
