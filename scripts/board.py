@@ -218,8 +218,9 @@ def main(argv=None):
         ref = rundirs.group_runs(rundirs.load_reference(args.reference, rundirs.reference_tasks(runs), args.algos))
         rows, n_tests, differ = board(groups, ref, args.metric, args.step, stats.spread if args.spread else stats.welch)
         rank_step = args.rank_step or args.step[-1]
-        ranks = ranking(groups, ref, args.metric, rank_step)
-        lean, m = improvement(groups, ref, args.metric, args.step, args.bootstrap)
+        # the spread board has neither the ranking nor the across-task lean: not computed for it
+        ranks = None if args.no_ranking or args.spread else ranking(groups, ref, args.metric, rank_step)
+        lean, m = (None, 0) if args.spread else improvement(groups, ref, args.metric, args.step, args.bootstrap)
     except (KeyError, FileNotFoundError) as e:
         p.exit(1, f"board.py: {e.args[0]}\n")
     if not rows:
@@ -230,8 +231,8 @@ def main(argv=None):
         ratio = [f"{k} std ratio"] if args.spread else []
         header += [f"{k} ours", f"{k} authors'", *ratio, f"{k} p", f"{k} p (Holm)"]
     cells = len(rows) * len(args.step)
-    what = "in spread" if args.spread else ""
-    verdict = (f"{len(differ)} of {cells} cells differ from the authors'{' ' + what if what else ''} (Holm-adjusted "
+    what = " in spread" if args.spread else ""
+    verdict = (f"{len(differ)} of {cells} cells differ from the authors'{what} (Holm-adjusted "
                f"p < {ALPHA} over the {n_tests} tests made; {cells - n_tests} cells without a test: fewer than 2 runs "
                "on a side, or both sides without variance).")
     test = ("std ratio ours / theirs, the Brown-Forsythe test of equal spread over seeds" if args.spread
@@ -257,7 +258,7 @@ def main(argv=None):
     lines = stand_ins(runs, args.logdirs[0])
     if lines:
         parts.append("Runs from another folder standing in for their cells:\n\n" + "\n".join(lines))
-    if not (args.no_ranking or args.spread):
+    if ranks is not None:
         parts.append(out.table(f"{args.metric} at step {rank_step:,}: the algorithms of each task by mean, best first",
                                ["Task", "ours", "authors'", "same order"], ranks))
     emit("\n\n".join(parts), args.out)
