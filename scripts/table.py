@@ -259,8 +259,10 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
         else:
             allv = np.concatenate([cells[(env, e)].values for e in exps if (env, e) in cells])
             lohi[env] = (float(allv.min()), float(allv.max()))
+    task_sets = {}
     for e in exps:
-        per_task = [stats.normalise(cells[(env, e)].values, *lohi[env]) for env in envs if (env, e) in cells]
+        task_sets[e] = tuple(env for env in envs if (env, e) in cells)
+        per_task = [stats.normalise(cells[(env, e)].values, *lohi[env]) for env in task_sets[e]]
         point, lo, hi = stats.iqm_ci(per_task, n_boot)
         rows.append([out.text(rundirs.exp_label(e)), fmt_num(point, 3), out.text(f"[{fmt_num(lo, 3)}, {fmt_num(hi, 3)}]"),
                      str(len(per_task)), str(sum(len(s) for s in per_task))])
@@ -268,10 +270,14 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
         rule.append("DMC tasks: return / 1000")
     if any(not rundirs.is_dmc(env) for env in envs):
         rule.append("other tasks: min–max over all runs of the task in this table")
+    # an IQM is over the tasks its algorithm has runs on: say so where the rows' tasks differ
+    notes = [] if len(set(task_sets.values())) <= 1 else [
+        "The rows cover different tasks, so compare only rows with the same tasks: " + "; ".join(
+            f"{rundirs.exp_label(e)}: {', '.join(rundirs.env_label(env) for env in ts)}" for e, ts in task_sets.items()) + "."]
     parts.append(out.table(
         f"Interquartile mean of normalised {what} across tasks and seeds "
         f"({'; '.join(rule)}); 95% stratified bootstrap interval ({n_boot} resamples)",
-        ["Algorithm", "IQM", "95% CI", "tasks", "runs"], rows))
+        ["Algorithm", "IQM", "95% CI", "tasks", "runs"], rows, notes))
     return "\n\n".join(parts)
 
 

@@ -576,6 +576,11 @@ def test_table_stats(synthetic):
     assert "DMC tasks: return / 1000" in iqm
     # SARC's 10 scores / 1000, sorted: .290 .295 | .300 .305 .310 .900 .910 .920 | .930 .945: IQM 3.645 / 6
     assert float(md_cells(md_row(iqm, "SARC"))[1]) == pytest.approx(0.6075, abs=1e-3)
+    # TD3 has runs on cheetah-run alone, SAC and SARC on the other two: the note names each row's tasks
+    assert ("compare only rows with the same tasks: TD3: Cheetah-Run; SAC: Walker-Stand, Finger-Spin; "
+            "SARC: Walker-Stand, Finger-Spin.") in iqm
+    same = run_table(synthetic, "--stats", "--bootstrap", "200", "--algos", "sac", "sarc").split("Interquartile mean")[1]
+    assert "compare only rows" not in same
     # walker-stand: every SARC seed beats every SAC seed (1); finger-spin: the same data (1/2)
     poi = md_cells(md_row(out.split("Probability of improvement")[1], "P(SARC > SAC)"))
     assert poi[1] == "0.750" and poi[3] == "2"
@@ -717,12 +722,13 @@ def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, 
     assert not any(d[1] and "SAC, authors" in d[1] for d in drawn)  # no SAC reference for walker-stand
 
 
-@pytest.mark.parametrize("page, folder", [("results.md", "results"), ("reproduction.md", "reproduction")])
-def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, folder):
-    """Each page (docs/results.md, docs/reproduction.md) shows every command of
-    scripts/study_figures.sh that writes into its folder (docs/results/, docs/reproduction/; the
-    tables' commands without their --out and --per-actor), each table it fills in is written by
-    one of them, and each figure it shows is drawn by one of them and committed."""
+@pytest.mark.parametrize("page, folder, least", [("results.md", "results", 10), ("reproduction.md", "reproduction", 10)])
+def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, folder, least):
+    """Each page (docs/results.md, docs/reproduction.md, docs/autotune6.md) shows every command of
+    scripts/study_figures.sh that writes into its folder (docs/results/, docs/reproduction/,
+    docs/autotune6/; at least `least` of them; the tables' commands without their --out and
+    --per-actor), each table it fills in is written by one of them, and each figure it shows is
+    drawn by one of them and committed."""
     script = (SCRIPTS / "study_figures.sh").read_text().replace("\\\n", " ")
     text = (ROOT / "docs" / page).read_text()
     flat = " ".join(text.split())
@@ -741,7 +747,7 @@ def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, 
         if "--per-actor" in words:
             outs.add(flag(words, "--per-actor"))
         commands_.append(line if "plot.py" in line else re.sub(r" --(out|per-actor) \S+", "", line))
-    assert len(commands_) > 5
+    assert len(commands_) >= least  # the block of the page is in the script
     missing = [c for c in commands_ if c not in flat]
     assert not missing, f"docs/{page} does not show: {missing}"
     tables = re.findall(r"<!-- table: (\S+) -->", text)
