@@ -3,13 +3,21 @@ exactly the progress.csv (less its wall-clock columns) recorded in tests/golden/
 infrastructure moved into runlib.py. Any change to what a script computes (a loss, the polyak
 update, the schedule, the seeding, the evaluation) changes these numbers.
 
-Re-record only for a deliberate change of the arithmetic: SARC_RECORD_GOLDEN=1 pytest tests/test_golden.py
+The numbers are exact on one kind of CPU only: torch's CPU kernels round differently with the
+instruction set they dispatch to, and a test episode of walker-stand amplifies the last bits. So a
+golden file is kept per kind (`ALGO.CAPABILITY.csv`, CAPABILITY as torch.backends.cpu reports it,
+e.g. AVX2), and `ALGO.csv` (recorded 2026-12-15, on a machine other than the AVX2 AMD EPYC one) is
+used where no file for this CPU's kind exists.
+
+Re-record only for a deliberate change of the arithmetic, on each kind of CPU (it writes this
+CPU's file): SARC_RECORD_GOLDEN=1 pytest tests/test_golden.py
 """
 import csv
 import io
 import os
 
 import pytest
+import torch
 
 from helpers import ROOT, WALL_CLOCK, run_dir, run_script
 
@@ -21,7 +29,7 @@ GOLDEN_ARGS = ["--env", "walker-stand", "--seed", "3", "--total-steps", "3000", 
                "--no-eval-process", "--threads", "1"]
 
 
-# Columns added to progress.csv after the golden files were recorded (statistics only: they change
+# Columns added to progress.csv after the first golden files (ALGO.csv) were recorded (statistics only: they change
 # no other number, which is what the comparison below checks).
 ADDED_SINCE = {"sac": {"log_pi"}, "sarc": {"log_pi"}, "td3": set(), "ddpg": set()}
 
@@ -39,18 +47,26 @@ def progress_without_clock(path, fields=None):
     return out.getvalue(), have
 
 
+def golden_file(algo, record=False):
+    """This CPU kind's golden file of algo, else the first one recorded (record: this kind's)."""
+    own = os.path.join(GOLDEN_DIR, f"{algo}.{torch.backends.cpu.get_cpu_capability()}.csv")
+    return own if record or os.path.exists(own) else os.path.join(GOLDEN_DIR, f"{algo}.csv")
+
+
 @pytest.mark.parametrize("algo", ["sac", "sarc", "td3", "ddpg"])
 def test_script_reproduces_its_golden_progress(algo, tmp_path):
     run_script(f"{algo}.py", tmp_path, *GOLDEN_ARGS)
     path = run_dir(tmp_path, "walker-stand", algo, 3)
-    golden = os.path.join(GOLDEN_DIR, f"{algo}.csv")
+    golden = golden_file(algo)
     if os.environ.get("SARC_RECORD_GOLDEN") == "1":
+        golden = golden_file(algo, record=True)
         with open(golden, "w") as f:
             f.write(progress_without_clock(path)[0])
     with open(golden) as f:
         expected = f.read()
     golden_fields = expected.splitlines()[0].split(",")
     got, have = progress_without_clock(path, golden_fields)
-    assert set(have) - set(golden_fields) == ADDED_SINCE[algo]
+    first = os.path.basename(golden) == f"{algo}.csv"  # the columns added since apply to it alone
+    assert set(have) - set(golden_fields) == (ADDED_SINCE[algo] if first else set())
     assert got.count("\n") == 4  # header and 3 epochs
     assert got == expected, f"{algo}.py no longer reproduces {golden}:\n--- golden\n{expected}--- now\n{got}"

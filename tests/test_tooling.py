@@ -738,7 +738,7 @@ def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, 
         line = " ".join(line.split())
         if not line.startswith("python scripts/"):
             continue
-        for k, v in variables.items():
+        for k, v in sorted(variables.items(), key=lambda kv: -len(kv[0])):  # $EW before $E
             line = line.replace(f"${k}", v)
         words = shlex.split(line)
         if not flag(words, "--out").startswith(f"docs/{folder}/"):
