@@ -271,9 +271,10 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
     if any(not rundirs.is_dmc(env) for env in envs):
         rule.append("other tasks: min–max over all runs of the task in this table")
     # an IQM is over the tasks its algorithm has runs on: say so where the rows' tasks differ
-    notes = [] if len(set(task_sets.values())) <= 1 else [
-        "The rows cover different tasks, so compare only rows with the same tasks: " + "; ".join(
-            f"{rundirs.exp_label(e)}: {', '.join(rundirs.env_label(env) for env in ts)}" for e, ts in task_sets.items()) + "."]
+    notes = []
+    if len(set(task_sets.values())) > 1:
+        each = "; ".join(f"{rundirs.exp_label(e)}: {', '.join(map(rundirs.env_label, ts))}" for e, ts in task_sets.items())
+        notes.append(f"The rows cover different tasks, so compare only rows with the same tasks: {each}.")
     parts.append(out.table(
         f"Interquartile mean of normalised {what} across tasks and seeds "
         f"({'; '.join(rule)}); 95% stratified bootstrap interval ({n_boot} resamples)",

@@ -29,8 +29,8 @@ GOLDEN_ARGS = ["--env", "walker-stand", "--seed", "3", "--total-steps", "3000", 
                "--no-eval-process", "--threads", "1"]
 
 
-# Columns added to progress.csv after the first golden files (ALGO.csv) were recorded (statistics only: they change
-# no other number, which is what the comparison below checks).
+# Columns added to progress.csv after the first golden files (ALGO.csv) were recorded (statistics
+# only: they change no other number, which is what the comparison below checks).
 ADDED_SINCE = {"sac": {"log_pi"}, "sarc": {"log_pi"}, "td3": set(), "ddpg": set()}
 
 
@@ -57,9 +57,9 @@ def golden_file(algo, record=False):
 def test_script_reproduces_its_golden_progress(algo, tmp_path):
     run_script(f"{algo}.py", tmp_path, *GOLDEN_ARGS)
     path = run_dir(tmp_path, "walker-stand", algo, 3)
-    golden = golden_file(algo)
-    if os.environ.get("SARC_RECORD_GOLDEN") == "1":
-        golden = golden_file(algo, record=True)
+    record = os.environ.get("SARC_RECORD_GOLDEN") == "1"
+    golden = golden_file(algo, record)
+    if record:
         with open(golden, "w") as f:
             f.write(progress_without_clock(path)[0])
     with open(golden) as f:
