@@ -72,8 +72,10 @@ def test_training_threads_leave_a_core_to_the_evaluation_child(monkeypatch, modu
 
 
 def test_threads_flag_reaches_torch(tmp_path):
-    run_script("sac.py", tmp_path, *TINY, "--env", "Pendulum-v1", "--total-steps", "200", "--eval-episodes", "0",
-               "--threads", "2")
+    # No gradient step (update_after = total_steps): two threads on a busy 2-core machine are slow,
+    # and what is checked is the setting, not its speed.
+    run_script("sac.py", tmp_path, *TINY, "--env", "Pendulum-v1", "--total-steps", "200", "--update-after", "200",
+               "--eval-episodes", "0", "--threads", "2")
     with open(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sac"), "config.json")) as f:
         config = json.load(f)
     assert config["torch_threads"] == 2 and config["args"]["threads"] == 2
