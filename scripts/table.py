@@ -220,8 +220,20 @@ def comparison_pairs(exps, compare):
             if rundirs.family(e) == "sarc" and "sac" + e[len("sarc"):] in exps]
 
 
+ONE_RUN = ("–: no interval where a group it resamples has a single run (each resample of one run is that run, "
+           "so the interval would be the point)")
+
+
+def ci_text(out, lo, hi, groups, digits=1):
+    """"[lo, hi]", or "–" where a resampled group has fewer than 2 runs."""
+    if min(len(g) for g in groups) < 2:
+        return "–"
+    return out.text(f"[{fmt_num(lo, digits)}, {fmt_num(hi, digits)}]")
+
+
 def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
     parts, improvement, what = [], [], f"{metric} at step {step:,}" if step is not None else f"final {metric}"
+    poi_groups = []
     for a, b in comparison_pairs(exps, compare):
         rows = []
         for env in envs:
@@ -231,7 +243,7 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
             t, p = stats.welch(ca.values, cb.values)
             lo, hi = stats.bootstrap_diff_ci(ca.values, cb.values, n_boot)
             rows.append([out.text(rundirs.env_label(env)), fmt_num(ca.mean - cb.mean),
-                         out.text(f"[{fmt_num(lo)}, {fmt_num(hi)}]"), fmt_num(t, 2), fmt_p(p), f"{ca.n} / {cb.n}"])
+                         ci_text(out, lo, hi, [ca.values, cb.values]), fmt_num(t, 2), fmt_p(p), f"{ca.n} / {cb.n}"])
         la, lb = rundirs.exp_label(a), rundirs.exp_label(b)
         if not rows:
             parts.append(out.note(f"(no task has runs of both {la} and {lb} to compare)"))
@@ -239,17 +251,20 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
             parts.append(out.table(
                 f"{la} vs {lb}: {what}, difference of means, 95% bootstrap interval "
                 f"({n_boot} resamples of the seeds), Welch's t-test",
-                ["Task", f"{la} − {lb}", "95% CI", "t", "p", "n"], rows))
+                ["Task", f"{la} − {lb}", "95% CI", "t", "p", "n"], rows,
+                [ONE_RUN] if any(r[2] == "–" for r in rows) else []))
             both = [env for env in envs if (env, a) in cells and (env, b) in cells]
+            groups = [cells[(env, e)].values for env in both for e in (a, b)]
             point, lo, hi = stats.prob_improvement([cells[(env, a)].values for env in both],
                                                    [cells[(env, b)].values for env in both], n_boot)
-            improvement.append([out.text(f"P({la} > {lb})"), fmt_num(point, 3),
-                                out.text(f"[{fmt_num(lo, 3)}, {fmt_num(hi, 3)}]"), str(len(both))])
+            improvement.append([out.text(f"P({la} > {lb})"), fmt_num(point, 3), ci_text(out, lo, hi, groups, 3),
+                                str(len(both))])
     if improvement:
         parts.append(out.table(
             f"Probability of improvement, {what}: the mean over tasks of the chance that a run of the first beats "
             f"a run of the second (all pairs of seeds, ties half; rliable's definition); 95% stratified bootstrap "
-            f"interval ({n_boot} resamples)", ["", "P", "95% CI", "tasks"], improvement))
+            f"interval ({n_boot} resamples)", ["", "P", "95% CI", "tasks"], improvement,
+            [ONE_RUN] if any(r[2] == "–" for r in improvement) else []))
     # IQM across tasks of normalised scores
     rows, rule = [], []
     lohi = {}
@@ -264,14 +279,14 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
         task_sets[e] = tuple(env for env in envs if (env, e) in cells)
         per_task = [stats.normalise(cells[(env, e)].values, *lohi[env]) for env in task_sets[e]]
         point, lo, hi = stats.iqm_ci(per_task, n_boot)
-        rows.append([out.text(rundirs.exp_label(e)), fmt_num(point, 3), out.text(f"[{fmt_num(lo, 3)}, {fmt_num(hi, 3)}]"),
+        rows.append([out.text(rundirs.exp_label(e)), fmt_num(point, 3), ci_text(out, lo, hi, per_task, 3),
                      str(len(per_task)), str(sum(len(s) for s in per_task))])
     if any(rundirs.is_dmc(env) for env in envs):
         rule.append("DMC tasks: return / 1000")
     if any(not rundirs.is_dmc(env) for env in envs):
         rule.append("other tasks: min–max over all runs of the task in this table")
     # an IQM is over the tasks its algorithm has runs on: say so where the rows' tasks differ
-    notes = []
+    notes = [ONE_RUN] if any(r[2] == "–" for r in rows) else []
     if len(set(task_sets.values())) > 1:
         each = "; ".join(f"{rundirs.exp_label(e)}: {', '.join(map(rundirs.env_label, ts))}" for e, ts in task_sets.items())
         notes.append(f"The rows cover different tasks, so compare only rows with the same tasks: {each}.")

@@ -586,6 +586,28 @@ def test_table_stats(synthetic):
     assert poi[1] == "0.750" and poi[3] == "2"
 
 
+def test_table_stats_gives_no_interval_where_a_group_has_one_run(synthetic, tmp_path):
+    assert "no interval where" not in run_table(synthetic, "--stats", "--bootstrap", "200", "--algos", "sac", "sarc")
+    logdir = tmp_path / "partial"
+    for s, v in enumerate([900.0, 920.0, 940.0]):
+        write_run(logdir, "walker-stand", "sarc", s, [100.0, v])
+        write_run(logdir, "finger-spin", "sarc", s, [10.0, v / 3])
+        write_run(logdir, "finger-spin", "sac", s, [10.0, v / 4])
+    write_run(logdir, "walker-stand", "sac", 0, [50.0, 500.0])
+    out = run_table(logdir, "--stats", "--bootstrap", "200")
+    diff = out.split("SARC vs SAC")[1].split("Probability of improvement")[0]
+    ws, fs = (md_cells(md_row(diff, task)) for task in ("Walker-Stand", "Finger-Spin"))
+    assert ws[1] == "420.0" and ws[2] == "–" and ws[5] == "3 / 1"
+    lo, hi = map(float, fs[2].strip("[]").split(","))
+    assert lo <= 306.7 - 230.0 <= hi and lo < hi
+    poi = out.split("Probability of improvement")[1].split("Interquartile mean")[0]
+    assert md_cells(md_row(poi, "P(SARC > SAC)"))[1:] == ["1.000", "–", "2"]
+    iqm = out.split("Interquartile mean")[1]
+    assert md_cells(md_row(iqm, "SAC"))[2] == "–" and md_cells(md_row(iqm, "SARC"))[2].startswith("[")
+    assert diff.count("no interval where a group it resamples has a single run") == 1
+    assert poi.count("no interval where") == 1 and iqm.count("no interval where") == 1
+
+
 def test_q_gap_is_derived_from_q_s0a0_and_mc_return(tmp_path):
     d = tmp_path / "walker-stand__sac__s0"
     d.mkdir()
@@ -722,12 +744,13 @@ def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, 
     assert not any(d[1] and "SAC, authors" in d[1] for d in drawn)  # no SAC reference for walker-stand
 
 
-@pytest.mark.parametrize("page, folder", [("results.md", "results"), ("reproduction.md", "reproduction")])
-def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, folder):
-    """Each page (docs/results.md, docs/reproduction.md) shows every command of
-    scripts/study_figures.sh that writes into its folder (docs/results/, docs/reproduction/; the
-    tables' commands without their --out and --per-actor), each table it fills in is written by
-    one of them, and each figure it shows is drawn by one of them and committed."""
+@pytest.mark.parametrize("page, folder, n_commands", [("results.md", "results", 21), ("reproduction.md", "reproduction", 16),
+                                                     ("autotune6.md", "autotune6", 6)])
+def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, folder, n_commands):
+    """Each page (docs/results.md, docs/reproduction.md, docs/autotune6.md) shows every command of
+    scripts/study_figures.sh that writes into its folder (docs/results/, ...; the tables' commands
+    without their --out and --per-actor), each table it fills in is written by one of them, and
+    each figure it shows is drawn by one of them and committed."""
     script = (SCRIPTS / "study_figures.sh").read_text().replace("\\\n", " ")
     text = (ROOT / "docs" / page).read_text()
     flat = " ".join(text.split())
@@ -746,7 +769,7 @@ def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, 
         if "--per-actor" in words:
             outs.add(flag(words, "--per-actor"))
         commands_.append(line if "plot.py" in line else re.sub(r" --(out|per-actor) \S+", "", line))
-    assert len(commands_) > 5
+    assert len(commands_) == n_commands  # each of its blocks was found
     missing = [c for c in commands_ if c not in flat]
     assert not missing, f"docs/{page} does not show: {missing}"
     tables = re.findall(r"<!-- table: (\S+) -->", text)
