@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# study_figures.sh: regenerate docs/results/ and docs/reproduction/ (the figures and tables of
-# docs/results.md and docs/reproduction.md) from the runs kept in results/ and the authors' curves
+# study_figures.sh: regenerate docs/results/, docs/reproduction/ and docs/autotune6/ (the figures and
+# tables of docs/results.md, docs/reproduction.md and docs/autotune6.md) from the runs kept in results/ and the authors' curves
 # and actors in results/reference/. Each line is one of the commands the page of its output shows
 # under its figure or table.
 set -euo pipefail
@@ -98,15 +98,34 @@ if [[ -d $T ]]; then
   python scripts/table.py results/mechanism results/fingerspin $T $FL --algos sac sarc \
       --envs 'walker-stand*' 'cheetah-run*' 'finger-spin*' --step 40000 100000 --reference $REF --out $RP/physics.md
 fi
+# docs/autotune6.md: sac and sarc with alpha tuned (--autotune) on the six tasks, beside the board's fixed alpha
+A6=results/autotune6
+AT=docs/autotune6
+if [[ -d $A6 && -d $T ]]; then
+  mkdir -p "$AT"
+  python scripts/plot.py $A6 $T $FL --algos sac sarc sac_autotune sarc_autotune --max-step 100000 --out $AT/return.png
+  # SARC - SAC at fixed and at tuned alpha, the probability of improvement and the IQM of all four
+  python scripts/table.py $A6 $T $FL --algos sac sarc sac_autotune sarc_autotune --step 40000 100000 --stats \
+      --bootstrap 2000 --out $AT/return.md
+  # what tuning alone gives SAC, and SARC
+  python scripts/table.py $A6 $T $FL --algos sac sac_autotune --step 40000 100000 --stats --compare sac_autotune sac \
+      --bootstrap 2000 --out $AT/tuning_gain_sac.md
+  python scripts/table.py $A6 $T $FL --algos sarc sarc_autotune --step 40000 100000 --stats \
+      --compare sarc_autotune sarc --bootstrap 2000 --out $AT/tuning_gain_sarc.md
+  # the alpha each tuned run settles at, and the mean log pi of all four
+  python scripts/table.py $A6 --metric alpha --step 40000 100000 --digits 4 --out $AT/alpha.md
+  python scripts/table.py $A6 $T $FL --algos sac sarc sac_autotune sarc_autotune --metric log_pi --step 40000 100000 \
+      --digits 3 --out $AT/log_pi.md
+fi
 # their final actors on both physics, beside the return they logged
 python scripts/authors_actors.py --jobs 2 --out $RP/actors.md --per-actor $RP/actors_each.md
-# Put each table into its page (docs/results.md, docs/reproduction.md), between its markers <!-- table: FILE --> and <!-- end table -->.
+# Put each table into its page (docs/results.md, docs/reproduction.md, docs/autotune6.md), between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'
 import re
 def fill(m):
     body = open(m.group(1)).read().strip()
     return f"{m.group(0).split('-->')[0]}-->\n{body}\n<!-- end table -->"
-for page in ("docs/results.md", "docs/reproduction.md"):
+for page in ("docs/results.md", "docs/reproduction.md", "docs/autotune6.md"):
     text = open(page).read()
     new = re.sub(r"<!-- table: (\S+) -->.*?<!-- end table -->", fill, text, flags=re.S)
     open(page, "w").write(new)

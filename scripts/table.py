@@ -113,7 +113,7 @@ class Markdown:
         align = ["---"] + ["---:"] * (len(header) - 1)
         lines = [f"**{caption}**", "", "| " + " | ".join(header) + " |", "|" + "|".join(align) + "|"]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
-        return "\n".join(lines + ([""] + list(notes) if notes else []))
+        return "\n".join(lines + (["", "\n\n".join(notes)] if notes else []))  # a paragraph each
 
 
 class Latex:
