@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# study_figures.sh: regenerate docs/results/, docs/reproduction/ and docs/autotune6/ (the figures and
-# tables of docs/results.md, docs/reproduction.md and docs/autotune6.md) from the runs kept in results/ and the authors' curves
-# and actors in results/reference/. Each line is one of the commands the page of its output shows
-# under its figure or table.
+# study_figures.sh: regenerate docs/results/, docs/reproduction/ and docs/autotune6/ (the figures
+# and tables of docs/results.md, docs/reproduction.md and docs/autotune6.md) from the runs kept in
+# results/ and the authors' curves and actors in results/reference/. Each line is one of the
+# commands the page of its output shows under its figure or table.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REF=results/reference/authors_curves.csv

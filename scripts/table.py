@@ -231,9 +231,13 @@ def ci_text(out, lo, hi, groups, digits=1):
     return out.text(f"[{fmt_num(lo, digits)}, {fmt_num(hi, digits)}]")
 
 
+def one_run_notes(rows):
+    """[ONE_RUN] where a row's interval (its third cell) was left out, else []."""
+    return [ONE_RUN] if any(r[2] == "–" for r in rows) else []
+
+
 def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
     parts, improvement, what = [], [], f"{metric} at step {step:,}" if step is not None else f"final {metric}"
-    poi_groups = []
     for a, b in comparison_pairs(exps, compare):
         rows = []
         for env in envs:
@@ -252,7 +256,7 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
                 f"{la} vs {lb}: {what}, difference of means, 95% bootstrap interval "
                 f"({n_boot} resamples of the seeds), Welch's t-test",
                 ["Task", f"{la} − {lb}", "95% CI", "t", "p", "n"], rows,
-                [ONE_RUN] if any(r[2] == "–" for r in rows) else []))
+                one_run_notes(rows)))
             both = [env for env in envs if (env, a) in cells and (env, b) in cells]
             groups = [cells[(env, e)].values for env in both for e in (a, b)]
             point, lo, hi = stats.prob_improvement([cells[(env, a)].values for env in both],
@@ -264,7 +268,7 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
             f"Probability of improvement, {what}: the mean over tasks of the chance that a run of the first beats "
             f"a run of the second (all pairs of seeds, ties half; rliable's definition); 95% stratified bootstrap "
             f"interval ({n_boot} resamples)", ["", "P", "95% CI", "tasks"], improvement,
-            [ONE_RUN] if any(r[2] == "–" for r in improvement) else []))
+            one_run_notes(improvement)))
     # IQM across tasks of normalised scores
     rows, rule = [], []
     lohi = {}
@@ -286,7 +290,7 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
     if any(not rundirs.is_dmc(env) for env in envs):
         rule.append("other tasks: min–max over all runs of the task in this table")
     # an IQM is over the tasks its algorithm has runs on: say so where the rows' tasks differ
-    notes = [ONE_RUN] if any(r[2] == "–" for r in rows) else []
+    notes = one_run_notes(rows)
     if len(set(task_sets.values())) > 1:
         each = "; ".join(f"{rundirs.exp_label(e)}: {', '.join(map(rundirs.env_label, ts))}" for e, ts in task_sets.items())
         notes.append(f"The rows cover different tasks, so compare only rows with the same tasks: {each}.")
