@@ -28,3 +28,15 @@ def one_thread():
         mp.setenv("OMP_NUM_THREADS", "1")
         yield
     torch.set_num_threads(threads)
+
+
+# Runs that a module's tests share (module-scoped fixtures), each made once: with pytest-xdist
+# (the README's `-n 2 --dist loadgroup`), the tests that use one go to the same worker.
+SHARED_RUNS = ("full_run", "finished_run", "tiny_run", "video_run")
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        for name in SHARED_RUNS:
+            if name in item.fixturenames:
+                item.add_marker(pytest.mark.xdist_group(name))

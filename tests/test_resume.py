@@ -72,16 +72,28 @@ def test_sigterm_checkpoints_exits_75_and_resumes_exactly(tmp_path, full_run):
     assert read_progress(path) == full_run
 
 
-@pytest.fixture
-def finished(tmp_path):
+# Short Pendulum runs whose evaluation is not under test: in this process (no child to start).
+FINISHED_ARGS = ["--env", "Pendulum-v1", "--total-steps", "400", "--steps-per-epoch", "200", "--start-steps", "100",
+                 "--update-after", "100", "--eval-episodes", "1", "--checkpoint-every", "200", "--batch-size", "16",
+                 "--no-eval-process"]
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
     """A short completed run kept extendable (--keep-checkpoint: it keeps only checkpoint.pt)."""
-    args = ["--env", "Pendulum-v1", "--total-steps", "400", "--steps-per-epoch", "200", "--start-steps", "100",
-            "--update-after", "100", "--eval-episodes", "1", "--checkpoint-every", "200", "--batch-size", "16",
-            "--keep-checkpoint"]
-    run_script("sarc.py", tmp_path, *args)
-    path = run_dir(tmp_path, "Pendulum-v1", "sarc")
+    logdir = tmp_path_factory.mktemp("finished")
+    run_script("sarc.py", logdir, *FINISHED_ARGS, "--keep-checkpoint")
+    path = run_dir(logdir, "Pendulum-v1", "sarc")
     assert sorted(f for f in os.listdir(path) if f.startswith("checkpoint")) == ["checkpoint.pt"]
-    return tmp_path, path, args
+    return logdir
+
+
+@pytest.fixture
+def finished(finished_run, tmp_path):
+    """This test's own copy of finished_run: (logdir, run directory, the run's flags)."""
+    logdir = tmp_path / "runs"
+    shutil.copytree(finished_run, logdir)
+    return logdir, run_dir(logdir, "Pendulum-v1", "sarc"), [*FINISHED_ARGS, "--keep-checkpoint"]
 
 
 def test_truncated_checkpoint_falls_back_to_previous(finished):
@@ -201,7 +213,7 @@ def test_disk_full_while_checkpointing_keeps_previous(tmp_path, monkeypatch):
 def test_pybullet_resume_mid_episode_equals_uninterrupted(tmp_path):
     """A hopper episode is in flight at step 270: resume replays it through the simulator."""
     args = ["--env", "HopperBulletEnv-v0", "--steps-per-epoch", "150", "--start-steps", "100", "--update-after", "100",
-            "--eval-episodes", "1", "--batch-size", "32"]
+            "--eval-episodes", "1", "--batch-size", "32", "--no-eval-process"]
     run_script("sac.py", tmp_path / "full", *args, "--total-steps", "600")
     run_script("sac.py", tmp_path / "cut", *args, "--total-steps", "270", "--keep-checkpoint")
     ckpt = runlib.safe_load(os.path.join(run_dir(tmp_path / "cut", "HopperBulletEnv-v0", "sac"), "checkpoint.pt"))
@@ -215,8 +227,7 @@ def test_pybullet_resume_mid_episode_equals_uninterrupted(tmp_path):
 def test_finished_run_removes_its_checkpoints_and_says_so_on_resume(tmp_path):
     """Without --keep-checkpoint a finished run leaves no checkpoint (216 MiB with a full buffer);
     --resume then says it is complete, or that it cannot be extended, and changes nothing."""
-    args = ["--env", "Pendulum-v1", "--total-steps", "400", "--steps-per-epoch", "200", "--start-steps", "100",
-            "--update-after", "100", "--eval-episodes", "1", "--checkpoint-every", "200", "--batch-size", "16"]
+    args = FINISHED_ARGS
     run_script("sac.py", tmp_path, *args)
     path = run_dir(tmp_path, "Pendulum-v1", "sac")
     assert not [f for f in os.listdir(path) if f.startswith("checkpoint")]

@@ -387,8 +387,11 @@ def test_sweep_leaves_a_run_another_sweep_is_running_alone(fake_dir, tmp_path):
 
 
 # ---- the sweep with the real algorithm scripts ---------------------------------------------
+# Evaluation in the training process: the child evaluator costs each run a second interpreter start
+# (a few seconds of torch import), and tests/test_eval_compile.py covers it.
 REAL_TINY = ["--total-steps", "200", "--steps-per-epoch", "100", "--start-steps", "50", "--update-after", "50",
-             "--update-every", "50", "--batch-size", "32", "--eval-episodes", "1", "--max-ep-len", "50"]
+             "--update-every", "50", "--batch-size", "32", "--eval-episodes", "1", "--max-ep-len", "50",
+             "--no-eval-process"]
 
 
 @pytest.mark.skipif(not all((ROOT / f).exists() for f in ("sac.py", "sarc.py")), reason="sac.py / sarc.py not there yet")
