@@ -35,6 +35,7 @@ def one_thread():
 SHARED_RUNS = ("full_run", "finished_run", "tiny_run", "video_run")
 
 
+@pytest.hookimpl(tryfirst=True)  # before xdist's own hook, which reads the marks
 def pytest_collection_modifyitems(items):
     for item in items:
         for name in SHARED_RUNS:
