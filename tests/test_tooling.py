@@ -782,6 +782,17 @@ def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, 
     assert all((ROOT / f).is_file() for f in figures)
 
 
+def test_ci_runs_the_readme_test_command():
+    """.ci/run installs requirements-test.txt and runs the README's test command as written there."""
+    readme = (ROOT / "README.md").read_text()
+    command = re.search(r"^## Tests\n\n    (.+)$", readme, flags=re.M).group(1)
+    install, test = command.split(" && ")
+    ci = [" ".join(line.split()) for line in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert install == "pip install -r requirements-test.txt" and "pip install -q -r requirements-test.txt" in ci
+    assert test.startswith("python -m pytest ") and test in ci
+    assert ci.index(test) == len(ci) - 1  # the last step: CI's exit status is the tests'
+
+
 # ---- plot.py ---------------------------------------------------------------------------------
 def test_plot_writes_png_and_pdf(synthetic, tmp_path):
     for extra, base in (([], synthetic / "test_return"), (["--out", tmp_path / "fig" / "q.png", "--metric", "q_error", "--logy"],
