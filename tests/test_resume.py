@@ -227,15 +227,14 @@ def test_pybullet_resume_mid_episode_equals_uninterrupted(tmp_path):
 def test_finished_run_removes_its_checkpoints_and_says_so_on_resume(tmp_path):
     """Without --keep-checkpoint a finished run leaves no checkpoint (216 MiB with a full buffer);
     --resume then says it is complete, or that it cannot be extended, and changes nothing."""
-    args = FINISHED_ARGS
-    run_script("sac.py", tmp_path, *args)
+    run_script("sac.py", tmp_path, *FINISHED_ARGS)
     path = run_dir(tmp_path, "Pendulum-v1", "sac")
     assert not [f for f in os.listdir(path) if f.startswith("checkpoint")]
     assert os.path.exists(os.path.join(path, "final_model.pt"))
     before = {f: open(os.path.join(path, f), "rb").read() for f in ("progress.csv", "config.json", "final_model.pt")}
-    p = run_script("sac.py", tmp_path, *args, "--resume", check=False)
+    p = run_script("sac.py", tmp_path, *FINISHED_ARGS, "--resume", check=False)
     assert p.returncode == 0 and "already complete (400 steps)" in p.stdout
-    p = run_script("sac.py", tmp_path, *args, "--resume", "--total-steps", "600", check=False)
+    p = run_script("sac.py", tmp_path, *FINISHED_ARGS, "--resume", "--total-steps", "600", check=False)
     assert p.returncode == 2 and "cannot be extended" in p.stderr and "--keep-checkpoint" in p.stderr
     assert "Traceback" not in p.stderr
     assert before == {f: open(os.path.join(path, f), "rb").read() for f in before}
