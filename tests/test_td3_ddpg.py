@@ -297,19 +297,21 @@ def tiny_run(request, tmp_path_factory, one_thread):
 
     def start(key):
         script, env_id, variant = key
+        # here, not in the pool's threads: mktemp is not thread-safe (two threads creating the
+        # xdist worker's base folder at once fail)
         logdir = tmp_path_factory.mktemp(f"{script[:-3]}_{variant}")
-        p = run_script(script, logdir, "--env", env_id, *TINY, "--keep-checkpoint")
-        return logdir, run_dir(logdir, env_id, script[:-3]), p
+        return pool.submit(lambda: (logdir, run_dir(logdir, env_id, script[:-3]),
+                                    run_script(script, logdir, "--env", env_id, *TINY, "--keep-checkpoint")))
 
     def run(script, env_id, variant="a"):
         if not futures:
             wanted = [key for item in request.session.items if item.module is request.module
                       and "tiny_run" in item.fixturenames for key in runs_needed(item)]
             for key in dict.fromkeys(wanted):
-                futures[key] = pool.submit(start, key)
+                futures[key] = start(key)
         key = (script, env_id, variant)
         if key not in futures:
-            futures[key] = pool.submit(start, key)
+            futures[key] = start(key)
         return futures[key].result()
 
     yield run
