@@ -247,15 +247,20 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
             t, p = stats.welch(ca.values, cb.values)
             lo, hi = stats.bootstrap_diff_ci(ca.values, cb.values, n_boot)
             rows.append([out.text(rundirs.env_label(env)), fmt_num(ca.mean - cb.mean),
-                         ci_text(out, lo, hi, [ca.values, cb.values]), fmt_num(t, 2), fmt_p(p), f"{ca.n} / {cb.n}"])
+                         ci_text(out, lo, hi, [ca.values, cb.values]), fmt_num(t, 2), p, f"{ca.n} / {cb.n}"])
+        # the table tests every task at once: Holm's p controls the chance of any false "differs" among them
+        ps = np.array([r[4] for r in rows], float)
+        for row, adj in zip(rows, stats.holm(ps)):
+            row[4:5] = [fmt_p(row[4]), fmt_p(adj)]
         la, lb = rundirs.exp_label(a), rundirs.exp_label(b)
         if not rows:
             parts.append(out.note(f"(no task has runs of both {la} and {lb} to compare)"))
         else:
             parts.append(out.table(
                 f"{la} vs {lb}: {what}, difference of means, 95% bootstrap interval "
-                f"({n_boot} resamples of the seeds), Welch's t-test",
-                ["Task", f"{la} − {lb}", "95% CI", "t", "p", "n"], rows,
+                f"({n_boot} resamples of the seeds), Welch's t-test; Holm: p adjusted for the table's "
+                f"{int(np.isfinite(ps).sum())} test{'' if np.isfinite(ps).sum() == 1 else 's'}",
+                ["Task", f"{la} − {lb}", "95% CI", "t", "p", "p (Holm)", "n"], rows,
                 one_run_notes(rows)))
             both = [env for env in envs if (env, a) in cells and (env, b) in cells]
             groups = [cells[(env, e)].values for env in both for e in (a, b)]

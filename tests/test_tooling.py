@@ -569,12 +569,16 @@ def test_probability_of_improvement_by_hand():
 def test_table_stats(synthetic):
     out = run_table(synthetic, "--stats", "--bootstrap", "2000")
     ws = md_cells(md_row(out.split("SARC vs SAC")[1], "Walker-Stand"))
-    assert ws[1] == f"{921.0 - 521.6666666666666:.1f}" and ws[5] == "5 / 3"
+    assert ws[1] == f"{921.0 - 521.6666666666666:.1f}" and ws[6] == "5 / 3"
     assert float(ws[4]) < 0.01
+    # Holm over the table's two tests: finger-spin's p is 1 (same data), so walker-stand's p is doubled
+    p_ws = scipy_stats.ttest_ind(SARC_FINAL, SAC_FINAL, equal_var=False).pvalue
+    assert ws[4] == table.fmt_p(p_ws) and ws[5] == table.fmt_p(2 * p_ws)
+    assert "Holm: p adjusted for the table's 2 tests" in out
     lo, hi = map(float, ws[2].strip("[]").split(","))
     assert lo < 399.3 < hi
     fs = md_cells(md_row(out.split("SARC vs SAC")[1], "Finger-Spin"))
-    assert fs[1] == "0.0" and float(fs[4]) > 0.5
+    assert fs[1] == "0.0" and fs[4] == fs[5] == "1.000"
     iqm = out.split("Interquartile mean")[1]
     assert "DMC tasks: return / 1000" in iqm
     # SARC's 10 scores / 1000, sorted: .290 .295 | .300 .305 .310 .900 .910 .920 | .930 .945: IQM 3.645 / 6
@@ -600,7 +604,8 @@ def test_table_stats_gives_no_interval_where_a_group_has_one_run(synthetic, tmp_
     out = run_table(logdir, "--stats", "--bootstrap", "200")
     diff = out.split("SARC vs SAC")[1].split("Probability of improvement")[0]
     ws, fs = (md_cells(md_row(diff, task)) for task in ("Walker-Stand", "Finger-Spin"))
-    assert ws[1] == "420.0" and ws[2] == "–" and ws[5] == "3 / 1"
+    assert ws[1] == "420.0" and ws[2] == "–" and ws[4] == ws[5] == "–" and ws[6] == "3 / 1"
+    assert fs[4] == fs[5] and "adjusted for the table's 1 test**" in diff  # no test on one run: Holm over one
     lo, hi = map(float, fs[2].strip("[]").split(","))
     assert lo <= 306.7 - 230.0 <= hi and lo < hi
     poi = out.split("Probability of improvement")[1].split("Interquartile mean")[0]
