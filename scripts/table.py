@@ -231,19 +231,30 @@ def ci_text(out, lo, hi, groups, digits=1):
     return out.text(f"[{fmt_num(lo, digits)}, {fmt_num(hi, digits)}]")
 
 
+FEW_RUNS = ("A seed-resampling interval from 2 to 4 runs a side is rough: the resampled mean of n runs takes few "
+            "distinct values (3 for 2 runs, 10 for 3, 35 for 4) and its variance is (n − 1)/n of s²/n, so the "
+            "interval understates the uncertainty")
+
+
 def one_run_notes(rows):
     """[ONE_RUN] where a row's interval (its third cell) was left out, else []."""
     return [ONE_RUN] if any(r[2] == "–" for r in rows) else []
 
 
+def few_runs_notes(sizes):
+    """[FEW_RUNS] where a difference's smaller group (sizes: one per row) has 2 to 4 runs, else []."""
+    return [FEW_RUNS] if any(2 <= n < 5 for n in sizes) else []
+
+
 def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
     parts, improvement, what = [], [], f"{metric} at step {step:,}" if step is not None else f"final {metric}"
     for a, b in comparison_pairs(exps, compare):
-        rows = []
+        rows, sizes = [], []
         for env in envs:
             if (env, a) not in cells or (env, b) not in cells:
                 continue
             ca, cb = cells[(env, a)], cells[(env, b)]
+            sizes.append(min(ca.n, cb.n))
             t, p = stats.welch(ca.values, cb.values)
             lo, hi = stats.bootstrap_diff_ci(ca.values, cb.values, n_boot)
             rows.append([out.text(rundirs.env_label(env)), fmt_num(ca.mean - cb.mean),
@@ -261,7 +272,7 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
                 f"({n_boot} resamples of the seeds), Welch's t-test; Holm: p adjusted for the table's "
                 f"{int(np.isfinite(ps).sum())} test{'' if np.isfinite(ps).sum() == 1 else 's'}",
                 ["Task", f"{la} − {lb}", "95% CI", "t", "p", "p (Holm)", "n"], rows,
-                one_run_notes(rows)))
+                one_run_notes(rows) + few_runs_notes(sizes)))
             both = [env for env in envs if (env, a) in cells and (env, b) in cells]
             groups = [cells[(env, e)].values for env in both for e in (a, b)]
             point, lo, hi = stats.prob_improvement([cells[(env, a)].values for env in both],

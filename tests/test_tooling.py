@@ -613,7 +613,26 @@ def test_table_stats_gives_no_interval_where_a_group_has_one_run(synthetic, tmp_
     iqm = out.split("Interquartile mean")[1]
     assert md_cells(md_row(iqm, "SAC"))[2] == "–" and md_cells(md_row(iqm, "SARC"))[2].startswith("[")
     assert diff.count("no interval where a group it resamples has a single run") == 1
+    assert diff.count("A seed-resampling interval from 2 to 4 runs a side is rough") == 1  # finger-spin: 3 / 3
     assert poi.count("no interval where") == 1 and iqm.count("no interval where") == 1
+
+
+def test_table_stats_says_where_an_interval_rests_on_few_runs(tmp_path):
+    """Walker-stand 5 / 5 and finger-spin 5 / 4: the difference table warns (4 runs a side); with
+    finger-spin's fifth SAC run it does not, and the across-task tables never carry the note."""
+    logdir = tmp_path / "few"
+    for s in range(5):
+        write_run(logdir, "walker-stand", "sarc", s, [100.0, 900.0 + s])
+        write_run(logdir, "walker-stand", "sac", s, [50.0, 500.0 + 3 * s])
+        write_run(logdir, "finger-spin", "sarc", s, [10.0, 300.0 + s])
+    for s in range(4):
+        write_run(logdir, "finger-spin", "sac", s, [10.0, 200.0 + 2 * s])
+    note = "A seed-resampling interval from 2 to 4 runs a side is rough"
+    out = run_table(logdir, "--stats", "--bootstrap", "200")
+    diff, rest = out.split("Probability of improvement")
+    assert diff.count(note) == 1 and note not in rest
+    write_run(logdir, "finger-spin", "sac", 4, [10.0, 210.0])
+    assert note not in run_table(logdir, "--stats", "--bootstrap", "200")
 
 
 def test_q_gap_is_derived_from_q_s0a0_and_mc_return(tmp_path):
