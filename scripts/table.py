@@ -261,6 +261,7 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
                          ci_text(out, lo, hi, [ca.values, cb.values]), fmt_num(t, 2), p, f"{ca.n} / {cb.n}"])
         # the table tests every task at once: Holm's p controls the chance of any false "differs" among them
         ps = np.array([r[4] for r in rows], float)
+        n_tests = int(np.isfinite(ps).sum())
         for row, adj in zip(rows, stats.holm(ps)):
             row[4:5] = [fmt_p(row[4]), fmt_p(adj)]
         la, lb = rundirs.exp_label(a), rundirs.exp_label(b)
@@ -270,7 +271,7 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
             parts.append(out.table(
                 f"{la} vs {lb}: {what}, difference of means, 95% bootstrap interval "
                 f"({n_boot} resamples of the seeds), Welch's t-test; Holm: p adjusted for the table's "
-                f"{int(np.isfinite(ps).sum())} test{'' if np.isfinite(ps).sum() == 1 else 's'}",
+                f"{n_tests} test{'' if n_tests == 1 else 's'}",
                 ["Task", f"{la} − {lb}", "95% CI", "t", "p", "p (Holm)", "n"], rows,
                 one_run_notes(rows) + few_runs_notes(sizes)))
             both = [env for env in envs if (env, a) in cells and (env, b) in cells]
