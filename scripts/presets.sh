@@ -8,7 +8,7 @@
 # the preset's flags (preset_flags: PAPER_FLAGS, 2M steps as in the paper, for the paper's
 # experiments). The paper's presets reuse the plain exp names (sarc, sac, ...) for runs that are
 # identical to table1's, so those run directories are shared: after table1, `--preset delayed`
-# only has delayed SAC left to run. Our own studies (table1_100k, autotune6, envseed1[_reacherhard], mechanism,
+# only has delayed SAC left to run. Our own studies (table1_100k, pybullet_100k, autotune6, envseed1[_reacherhard], mechanism,
 # autotune, fingerspin[_legacy], kappa) run fewer steps, so their runs live in LOGDIR/PRESET/
 # (preset_subdir): a 100k-step walker-stand__sac__s0 must never pass for table1's 2M-step one.
 
@@ -18,8 +18,8 @@ DMC_TASKS="walker-stand walker-walk finger-spin cheetah-run reacher-easy reacher
 LEGACY_DMC_TASKS=$(for t in $DMC_TASKS; do printf '%s ' "$t-legacyinertia"; done); LEGACY_DMC_TASKS=${LEGACY_DMC_TASKS% }
 BULLET_TASKS="AntBulletEnv-v0 HalfCheetahBulletEnv-v0 HopperBulletEnv-v0 ReacherBulletEnv-v0 Walker2DBulletEnv-v0"
 PAPER_FLAGS="--total-steps 2000000"
-PRESETS="table1 pybullet delayed alpha qerror net400300 table1_100k autotune6 envseed1 envseed1_reacherhard mechanism autotune fingerspin fingerspin_legacy kappa"
-STUDY_PRESETS="table1_100k autotune6 envseed1 envseed1_reacherhard mechanism autotune fingerspin fingerspin_legacy kappa"  # ours, beyond the paper (DESIGN.md section 6)
+PRESETS="table1 pybullet delayed alpha qerror net400300 table1_100k pybullet_100k autotune6 envseed1 envseed1_reacherhard mechanism autotune fingerspin fingerspin_legacy kappa"
+STUDY_PRESETS="table1_100k pybullet_100k autotune6 envseed1 envseed1_reacherhard mechanism autotune fingerspin fingerspin_legacy kappa"  # ours, beyond the paper (DESIGN.md section 6)
 
 # preset_describe NAME: one line for --help and --list-presets.
 preset_describe() {
@@ -31,6 +31,7 @@ preset_describe() {
     qerror)    echo "SARC, SAC on finger-spin, cheetah-run, walker-stand; plot q_error (Fig. 4): 30 runs" ;;
     net400300) echo "SARC, SAC with hidden sizes 400 300 on the 6 DMC and 5 PyBullet tasks (Fig. 5, Appendix B): 110 runs" ;;
     table1_100k) echo "100k steps: Table 1 (SARC, SAC, TD3, DDPG on the 6 DMC tasks, 5 seeds) on the authors' physics: 120 runs" ;;
+    pybullet_100k) echo "100k steps: Appendix A (SARC, SAC on the 5 PyBullet tasks, 5 seeds): 50 runs" ;;
     autotune6) echo "100k steps: sac and sarc with --autotune on the 6 DMC tasks, the authors' physics (beside table1_100k's fixed alpha): 60 runs" ;;
     envseed1)  echo "100k steps: td3 and ddpg with --env-seed 1 (one env stream for all runs, as the authors' dmc2gym) on walker-walk, reacher-easy, the authors' physics: 20 runs" ;;
     envseed1_reacherhard) echo "100k steps: sac and sarc with --env-seed 1 (the authors' one env stream) on reacher-hard, the authors' physics: 10 runs" ;;
@@ -47,7 +48,7 @@ preset_describe() {
 preset_envs() {
   case $1 in
     table1|table1_100k) echo "$LEGACY_DMC_TASKS" ;;
-    pybullet)  echo "$BULLET_TASKS" ;;
+    pybullet|pybullet_100k) echo "$BULLET_TASKS" ;;
     delayed|qerror) echo "finger-spin-legacyinertia cheetah-run-legacyinertia walker-stand-legacyinertia" ;;
     alpha)     echo "finger-spin-legacyinertia walker-stand-legacyinertia walker-walk-legacyinertia" ;;
     net400300) echo "$LEGACY_DMC_TASKS $BULLET_TASKS" ;;
@@ -66,7 +67,7 @@ preset_envs() {
 preset_variants() {
   case $1 in
     table1|table1_100k) printf '%s\n' "sarc sarc" "sac sac" "td3 td3" "ddpg ddpg" ;;
-    pybullet|qerror) printf '%s\n' "sarc sarc" "sac sac" ;;
+    pybullet|pybullet_100k|qerror) printf '%s\n' "sarc sarc" "sac sac" ;;
     delayed)         printf '%s\n' "sarc sarc" "sac sac" "sac sac_delayed --policy-delay 2" ;;
     alpha)           printf '%s\n' "sarc sarc_alpha0.1 --alpha 0.1" "sarc sarc_alpha0.4 --alpha 0.4" \
                                    "sac sac_alpha0.1 --alpha 0.1" "sac sac_alpha0.4 --alpha 0.4" ;;
@@ -87,7 +88,7 @@ preset_flags() {
   case $1 in
     mechanism|autotune|kappa) echo "--total-steps 100000" ;;
     # checkpoints every 5 epochs: a run cut off when a session ends loses at most 20k steps
-    table1_100k|autotune6|envseed1|envseed1_reacherhard) echo "--total-steps 100000 --checkpoint-every 20000" ;;
+    table1_100k|pybullet_100k|autotune6|envseed1|envseed1_reacherhard) echo "--total-steps 100000 --checkpoint-every 20000" ;;
     fingerspin|fingerspin_legacy) echo "--total-steps 200000" ;;
     *) echo "$PAPER_FLAGS" ;;
   esac

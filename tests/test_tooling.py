@@ -126,6 +126,7 @@ def test_preset_dry_run_expands_to_the_papers_runs(preset, fake_dir, tmp_path):
 # preset: (tasks, total steps, {exp name: (script, flags)}).
 STUDIES = {
     "table1_100k": (OLD, "100000", {a: (a, ["--checkpoint-every", "20000"]) for a in ("sarc", "sac", "td3", "ddpg")}),
+    "pybullet_100k": (BULLET5, "100000", {a: (a, ["--checkpoint-every", "20000"]) for a in ("sarc", "sac")}),
     "envseed1": ([OLD[1], OLD[4]], "100000", {f"{a}_envseed1": (a, ["--env-seed", "1", "--checkpoint-every", "20000"])
                                                for a in ("td3", "ddpg")}),
     "envseed1_reacherhard": ([OLD[5]], "100000", {f"{a}_envseed1": (a, ["--env-seed", "1", "--checkpoint-every", "20000"])
