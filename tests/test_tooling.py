@@ -131,6 +131,8 @@ STUDIES = {
                                                for a in ("td3", "ddpg")}),
     "envseed1_reacherhard": ([OLD[5]], "100000", {f"{a}_envseed1": (a, ["--env-seed", "1", "--checkpoint-every", "20000"])
                                                    for a in ("sac", "sarc")}),
+    "envseed23_reacherhard": ([OLD[5]], "100000", {f"sarc_envseed{e}": ("sarc", ["--env-seed", e, "--checkpoint-every", "20000"])
+                                                    for e in ("2", "3")}),
     "autotune6": (OLD, "100000", {f"{a}_autotune": (a, ["--autotune", "--checkpoint-every", "20000"]) for a in ("sac", "sarc")}),
     "mechanism": (["walker-stand", "cheetah-run"], "100000",
                   {"sac": ("sac", []), "sarc": ("sarc", []), "sarc_kink0": ("sarc", ["--kink-grad", "0"]),
