@@ -184,6 +184,55 @@ def stand_ins(runs, first):
             for (folder, env, exp, steps, verdict), seeds in found.items()]
 
 
+def forest(groups, ref, metric, step, differ, n_tests, path):
+    """The board at one step as a picture: per task a panel, per algorithm ours - authors' mean
+    with the 95% interval that goes with Welch's test; a cell that differs after Holm's
+    adjustment (over all the board's tests) is drawn filled and starred. Writes path (.png) and
+    the same figure as .pdf beside it; returns what it drew, [(env, exp, difference, lo, hi, differs)]."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from plot import COLORS
+    ours, theirs = both_sides(groups, ref, metric, step)
+    panels, drawn = [], []
+    for env in rundirs.envs_of(groups):
+        task = rundirs.reference_task(env)
+        exps = [e for e in rundirs.exps_of(groups) if (env, e) in ours and (task, e) in theirs]
+        if exps:
+            panels.append((env, [(e, ours[(env, e)], theirs[(task, e)]) for e in exps]))
+    cols = min(3, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 0.5 + 0.45 * rows * max(len(c) for _, c in panels) + 0.6 * rows),
+                             squeeze=False)
+    for ax, (env, cells) in zip(axes.flat, panels):
+        for y, (e, o, t) in enumerate(cells):
+            d = o.mean - t.mean
+            lo, hi = stats.welch_ci(o.values, t.values)
+            hit = ((env, e), step) in differ
+            drawn.append((env, e, d, lo, hi, hit))
+            colour = COLORS.get(rundirs.family(e) or "", "#555555")
+            if np.isfinite(lo):
+                ax.errorbar(d, y, xerr=[[d - lo], [hi - d]], fmt="none", ecolor=colour, capsize=3, lw=1.5)
+            ax.plot(d, y, "D", ms=7, color=colour, mfc=colour if hit else "white", mew=1.5)
+            if hit:
+                ax.annotate("*", (d, y), xytext=(0, 5), textcoords="offset points", ha="center", fontsize=14)
+        ax.axvline(0, color="#888888", lw=0.8)
+        ax.set_yticks(range(len(cells)), [rundirs.exp_label(e) for e, _, _ in cells])
+        ax.set_ylim(len(cells) - 0.5, -0.7)
+        ax.set_title(rundirs.env_label(env), fontsize=10)
+        ax.tick_params(labelsize=8)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.axis("off")
+    fig.suptitle(f"{metric} at {step_label(step)}: ours - authors', mean with 95% Welch interval; filled and * = "
+                 f"differs after Holm over the board's {n_tests} tests", fontsize=9)
+    fig.tight_layout()
+    base = os.path.splitext(path)[0]
+    fig.savefig(base + ".png", dpi=130)
+    fig.savefig(base + ".pdf")
+    plt.close(fig)
+    return drawn
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -203,6 +252,9 @@ def main(argv=None):
     p.add_argument("--bootstrap", type=int, default=2000, metavar="N",
                    help="bootstrap resamples of the probability-of-improvement intervals")
     p.add_argument("--out", help="write to this file instead of stdout")
+    p.add_argument("--plot", metavar="FILE", help="also draw the board at --plot-step as a picture (FILE.png and "
+                   "FILE.pdf): per cell ours - authors' with its 95%% Welch interval, the cells that differ marked")
+    p.add_argument("--plot-step", type=int, metavar="S", help="the step of --plot (default: the last --step)")
     args = p.parse_args(argv)
     if not 0 <= args.digits <= 12:
         p.error(f"--digits must be between 0 and 12, got {args.digits}")
@@ -225,6 +277,11 @@ def main(argv=None):
         p.exit(1, f"board.py: {e.args[0]}\n")
     if not rows:
         p.exit(1, "board.py: no task and algorithm has runs both here and in the reference file\n")
+    if args.plot:
+        plot_step = args.plot_step or args.step[-1]
+        if plot_step not in args.step:
+            p.error(f"--plot-step {plot_step} is not one of the board's --step values {args.step}")
+        forest(groups, ref, args.metric, plot_step, differ, n_tests, args.plot)
     header = ["Task", "Algorithm"]
     for s in args.step:
         k = step_label(s)

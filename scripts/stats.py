@@ -25,6 +25,20 @@ def welch(a, b):
     return float(res.statistic), float(res.pvalue)
 
 
+def welch_ci(a, b, conf=0.95):
+    """The interval of mean(a) - mean(b) that goes with Welch's test: difference -+ t * se, with
+    se^2 = var(a)/n_a + var(b)/n_b (sample variances) and t the Student quantile at the
+    Welch-Satterthwaite degrees of freedom. (nan, nan) where welch() makes no test."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if len(a) < 2 or len(b) < 2 or (a.std() == 0 and b.std() == 0):
+        return float("nan"), float("nan")
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
+    half = _stats.t.ppf(0.5 + conf / 2, df) * np.sqrt(va + vb)
+    d = a.mean() - b.mean()
+    return float(d - half), float(d + half)
+
+
 def spread(a, b):
     """The Brown-Forsythe test of equal spread (Levene's test on the absolute deviations from each
     group's median): (W, p); NaNs when a group has fewer than 2 values or both have zero variance."""

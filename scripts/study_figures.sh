@@ -63,7 +63,8 @@ if [[ -d $T ]]; then
   python scripts/plot.py $T $FL --algos sac sarc td3 ddpg --reference $REF --max-step 100000 --out $RP/table1_100k.png
   python scripts/plot.py $T $FL --algos sac sarc td3 ddpg --metric qf_values --reference $REF --max-step 100000 \
       --out $RP/table1_100k_mean_q.png
-  python scripts/board.py $T $FL --algos sac sarc td3 ddpg --reference $REF --step 40000 100000 --out $RP/board_return.md
+  python scripts/board.py $T $FL --algos sac sarc td3 ddpg --reference $REF --step 40000 100000 --out $RP/board_return.md \
+      --plot $RP/board_return.png
   python scripts/board.py $T $FL --algos sac sarc td3 ddpg --metric qf_values --reference $REF --step 40000 100000 \
       --no-ranking --out $RP/board_mean_q.md
   # the first epochs of td3 and ddpg: mean Q and critic loss, ours and theirs

@@ -14,6 +14,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 
 import authors_actors  # noqa: E402
 import board  # noqa: E402
+import sarc_gain  # noqa: E402
 import envs  # noqa: E402
 import stats  # noqa: E402
 from helpers import write_run  # noqa: E402
@@ -184,6 +185,87 @@ def test_board_adjusts_every_p_of_the_board_by_holm_and_ranks_the_algorithms(tmp
     rank = next(line for line in text.splitlines() if line.startswith("| Walker-Stand (legacy inertia) |") and " > " in line)
     assert [c.strip() for c in rank.strip("|").split("|")] == [
         "Walker-Stand (legacy inertia)", "TD3 310.0 > SAC 60.3", "TD3 110.0 > SAC 60.0", "yes"]
+
+
+def test_welch_interval_is_scipys_and_the_board_picture_draws_it(tmp_path):
+    """stats.welch_ci equals scipy's interval of Welch's test; board.py --plot draws, per cell at
+    its step, ours - theirs with that interval, filled where the cell differs after Holm."""
+    from scipy import stats as sps
+    rng = np.random.default_rng(3)
+    for n, k in ((5, 5), (3, 7)):
+        a, b = rng.normal(10, 3, n), rng.normal(12, 1, k)
+        ci = sps.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+        assert stats.welch_ci(a, b) == pytest.approx((ci.low, ci.high), rel=1e-12)
+    assert np.isnan(stats.welch_ci([1.0], [2.0, 3.0])).all() and np.isnan(stats.welch_ci([1, 1], [2, 2])).all()
+    ref = write_reference(tmp_path / "ref.csv", {("walker-stand", "td3"): [[10, 100], [12, 110], [14, 120]],
+                                                 ("walker-stand", "sac"): [[0, 50], [0, 60], [0, 70]]})
+    ours = {"td3": [[11, 300], [13, 310], [15, 320]], "sac": [[0, 52], [0, 58], [0, 71]]}
+    for exp, seeds in ours.items():
+        for seed, returns in enumerate(seeds):
+            write_run(tmp_path / "main", "walker-stand-legacyinertia", exp, seed, returns)
+    drawn, real = [], board.forest
+    board.forest = lambda *a: drawn.extend(real(*a)) or drawn
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            board.main([str(tmp_path / "main"), "--reference", str(ref), "--step", "4000", "8000",
+                        "--out", str(tmp_path / "b.md"), "--plot", str(tmp_path / "pic.png")])
+    finally:
+        board.forest = real
+    assert (tmp_path / "pic.png").read_bytes()[:4] == b"\x89PNG" and (tmp_path / "pic.pdf").is_file()
+    got = {e: (d, lo, hi, hit) for _, e, d, lo, hi, hit in drawn}
+    # td3 at 8000 by hand: difference 200; both variances 100, so se = sqrt(200/3) and Welch's df = 4
+    half = sps.t.ppf(0.975, 4) * np.sqrt(200 / 3)
+    assert got["td3"] == pytest.approx((200.0, 200 - half, 200 + half, True))
+    assert got["sac"][0] == pytest.approx(np.mean([52, 58, 71]) - 60) and got["sac"][3] is False
+    code = None
+    try:
+        with contextlib.redirect_stderr(io.StringIO()):
+            board.main([str(tmp_path / "main"), "--reference", str(ref), "--step", "8000", "--plot",
+                        str(tmp_path / "x.png"), "--plot-step", "4000", "--out", str(tmp_path / "b.md")])
+    except SystemExit as e:
+        code = e.code
+    assert code == 2 and not (tmp_path / "x.png").exists()
+
+
+def test_sarc_gain_by_hand(tmp_path, monkeypatch):
+    """sarc_gain.py: per task R* (the best final reference return of SAC and SARC), m = alpha dim(A)
+    T / R*, SARC - SAC with Welch's interval, ours and theirs, and Spearman's rho of m against
+    the normalised gain, here by hand from the ranks."""
+    from scipy import stats as sps
+    theirs = {("walker-stand", "sac"): [[0, 100], [0, 200], [0, 300]], ("walker-stand", "sarc"): [[0, 500], [0, 600], [0, 1000]],
+              ("cheetah-run", "sac"): [[0, 50], [0, 60], [0, 70]], ("cheetah-run", "sarc"): [[0, 80], [0, 90], [0, 400]],
+              ("finger-spin", "sac"): [[0, 10], [0, 20], [0, 800]], ("finger-spin", "sarc"): [[0, 10], [0, 30], [0, 20]]}
+    ref = write_reference(tmp_path / "ref.csv", theirs)
+    ours = {"walker-stand": ([100, 110, 120], [400, 420, 450]), "cheetah-run": ([10, 20, 30], [60, 65, 61])}
+    for task, (sac, sarc) in ours.items():
+        for exp, finals in (("sac", sac), ("sarc", sarc)):
+            for seed, r in enumerate(finals):
+                write_run(tmp_path / "runs", f"{task}-legacyinertia", exp, seed, [0, r])
+    dims = {"walker-stand": (6, 1000), "cheetah-run": (6, 1000), "finger-spin": (2, 1000)}
+    monkeypatch.setattr(sarc_gain, "action_dims", lambda tasks: {t: dims[t] for t in tasks})
+    out, pic = tmp_path / "gain.md", tmp_path / "gain.png"
+    with contextlib.redirect_stdout(io.StringIO()):
+        sarc_gain.main([str(tmp_path / "runs"), "--reference", str(ref), "--step", "8000", "--out", str(out),
+                        "--plot", str(pic)])
+    rows = {c[0]: c for c in ([x.strip() for x in line.strip("|").split("|")] for line in out.read_text().splitlines()
+                              if line.startswith("| ") and "Task" not in line)}
+    r_star = {"walker-stand": 1000.0, "cheetah-run": 400.0, "finger-spin": 800.0}  # the best final of each task
+    m = {t: 0.2 * dims[t][0] * 1000 / r_star[t] for t in dims}
+    ws = rows["Walker-Stand (legacy inertia)"]
+    assert ws[1:5] == ["6", "1000", "1000.0", f"{m['walker-stand']:.3f}"]
+    ci = sps.ttest_ind([400, 420, 450], [100, 110, 120], equal_var=False).confidence_interval(0.95)
+    assert ws[5] == f"{np.mean([400, 420, 450]) - 110:.1f} [{ci.low:.1f}, {ci.high:.1f}] (3, 3)"
+    assert ws[6] == f"{(np.mean([400, 420, 450]) - 110) / 1000:.3f}"
+    assert rows["Finger-Spin"][5:8] == ["–", "–", "–"]  # no run of ours: theirs only
+    assert rows["Finger-Spin"][9] == f"{(20 - np.mean([10, 20, 800])) / 800:.3f}"
+    # theirs over 3 tasks: m = 1.2, 3.0, 0.5; gains / R* = 0.5, 0.325, -0.3208 (ranks 2, 3, 1 and 3, 2, 1):
+    # rho = 1 - 6 * sum(d^2) / (n (n^2 - 1)) = 1 - 6 * 2 / 24 = 0.5
+    gains = {t: (np.mean([s[1] for s in theirs[(t, "sarc")]]) - np.mean([s[1] for s in theirs[(t, "sac")]])) / r_star[t]
+             for t in dims}
+    assert [round(gains[t], 4) for t in dims] == [0.5, 0.325, -0.3208]
+    assert "authors': 0.500 (p = " in out.read_text()
+    assert "ours: – (p = –, 2 tasks)" in out.read_text()  # fewer than 3 tasks: no rho
+    assert pic.read_bytes()[:4] == b"\x89PNG"
 
 
 def test_spread_is_brown_forsythe_by_hand_and_the_spread_board_counts_the_wider_side(tmp_path):

@@ -4,6 +4,7 @@ expansion, and plot.py / table.py on synthetic run directories with known values
 real Slurm is scripts/slurm_test.sh (it starts daemons; .ci/run calls it)."""
 import contextlib
 import io
+import itertools
 import json
 import math
 import os
@@ -84,6 +85,20 @@ def flag(words, name):
     return words[words.index(name) + 1]
 
 
+def has_flags(words, flags):
+    """Each --flag of flags is in words followed by the value(s) it has in flags, at its last
+    occurrence (argparse's last one wins): a value cannot be matched by another flag's."""
+    for i, name in enumerate(flags):
+        if name.startswith("--"):
+            values = list(itertools.takewhile(lambda v: not v.startswith("--"), flags[i + 1:]))
+            if name not in words:
+                return False
+            j = len(words) - 1 - words[::-1].index(name)
+            if words[j + 1:j + 1 + len(values)] != values:
+                return False
+    return True
+
+
 def invocations(run_dir):
     return (Path(run_dir) / "invocations.txt").read_text().split("\n")[:-1]
 
@@ -157,7 +172,7 @@ def test_study_presets_expand_into_their_own_folder(preset, fake_dir, tmp_path):
         assert flag(w, "--total-steps") == steps and flag(w, "--logdir") == f"runs/{preset}"
         script, flags = variants[flag(w, "--exp-name")]
         assert Path(w[1]) == fake_dir / f"{script}.py"
-        assert all(f in w for f in flags)
+        assert has_flags(w, flags), (w, flags)
     assert set(got) == {(t, e, s) for t in tasks for e in variants for s in SEEDS}
     # never shares a run directory with the paper's 2M-step runs of the same name
     r = sh("sweep.sh", "--preset", f"table1 {preset}", "--dry-run", cwd=tmp_path, scripts_dir=fake_dir)
@@ -780,7 +795,7 @@ def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, 
     """Each page (docs/results.md, docs/reproduction.md, docs/autotune6.md) shows every command of
     scripts/study_figures.sh that writes into its folder (docs/results/, ...; the tables' commands
     without their --out and --per-actor), each table it fills in is written by one of them, and
-    each figure it shows is drawn by one of them and committed."""
+    each figure it shows is drawn by one of them and committed (board.py's --plot picture too)."""
     script = (SCRIPTS / "study_figures.sh").read_text().replace("\\\n", " ")
     text = (ROOT / "docs" / page).read_text()
     flat = " ".join(text.split())
@@ -796,9 +811,10 @@ def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, 
         if not flag(words, "--out").startswith(f"docs/{folder}/"):
             continue
         outs.add(flag(words, "--out"))
-        if "--per-actor" in words:
-            outs.add(flag(words, "--per-actor"))
-        commands_.append(line if "plot.py" in line else re.sub(r" --(out|per-actor) \S+", "", line))
+        for extra in ("--per-actor", "--plot"):  # a second file written beside the table
+            if extra in words:
+                outs.add(flag(words, extra))
+        commands_.append(line if "plot.py" in line else re.sub(r" --(out|per-actor|plot) \S+", "", line))
     assert len(commands_) == n_commands  # each of its blocks was found
     missing = [c for c in commands_ if c not in flat]
     assert not missing, f"docs/{page} does not show: {missing}"

@@ -1,0 +1,100 @@
+"""Tests of the pages in docs/: each leads with its answer, and none speaks of sessions (issue 33)."""
+import re
+from pathlib import Path
+
+import pytest
+
+from helpers import ROOT
+
+PAGES = sorted((Path(ROOT) / "docs").glob("*.md"))
+MAX_WORDS_BEFORE_RESULTS = 300
+SESSIONS = re.compile(r"\b(this|last|previous|next)\s+session\b", re.I)
+
+
+def words_before_first_result(text):
+    """The prose words a reader meets before the page's first table or figure, and whether it has one.
+
+    The first table or figure is the first line that is a Markdown table row (`|...`), an image
+    (`![`), or a `<!-- table: FILE -->` marker (a table a script generates and the page includes,
+    whatever its form inside: a Markdown table or an indented or fenced block). Prose is every
+    other line before it but the title (the first `# ` line): headings, paragraphs, list items and
+    bold captions count; blank lines, HTML comments (over lines or within one), fenced blocks (```
+    or ~~~) and indented code blocks (lines indented four spaces or more that follow a blank line
+    or another such line: the commands a page shows) do not. A word is a whitespace-separated token with a letter or digit
+    in it, so `±` or `—` alone is none. A page with neither a table nor a figure (a design note)
+    has no result to lead with and returns (count of all its prose words, False).
+    """
+    words, title_seen, fence, comment, code, previous_blank = 0, False, None, False, False, True
+    for line in text.splitlines():
+        stripped = line.strip()
+        if comment:  # inside a multi-line HTML comment
+            comment = "-->" not in stripped
+            continue
+        if fence:
+            fence = None if stripped.startswith(fence) else fence
+            continue
+        if stripped.startswith(("```", "~~~")):
+            fence = stripped[:3]
+            continue
+        if stripped.startswith("<!-- table:") or stripped.startswith("|") or stripped.startswith("!["):
+            return words, True
+        blank = not stripped
+        code = (line.startswith("    ") or line.startswith("\t")) and not blank and (previous_blank or code)
+        previous_blank = blank
+        if blank or code:
+            continue
+        # a comment within the line has no words; one that goes on over the next lines, none there
+        stripped, opened, _ = re.sub(r"<!--.*?-->", "", stripped).partition("<!--")
+        comment = bool(opened)
+        if not title_seen and stripped.startswith("# "):
+            title_seen = True
+            continue
+        words += sum(1 for w in stripped.split() if re.search(r"\w", w))
+    return words, False
+
+
+def test_words_before_first_result_counts_as_its_docstring_says():
+    """A page written out by hand, its prose counted by hand: 2 + 4 + 3 + 2 + 4 = 15 words."""
+    page = "\n".join([
+        "# A title of six words here",          # the title: not counted
+        "",
+        "## Two words",                          # 2
+        "",
+        "- one two three four — ±",              # 4 (the bullet, the dash and ± are no words)
+        "<!-- a comment of many words here",     # a comment over two lines: not counted
+        "   still the comment -->",
+        "",
+        "    python scripts/plot.py --out x.png  # an indented command: not counted",
+        "    python scripts/table.py",
+        "",
+        "```",
+        "fenced words are not prose",
+        "```",
+        "Three words here. <!-- a note -->",     # 3 (a comment within a line: no words)
+        "    continued, indented",               # 2: indented, but a paragraph's continuation (no blank line above)
+        "",
+        "Four words, then table.",               # 4
+        "<!-- table: docs/x/y.md -->",
+        "**the caption** of the table",
+        "| a | b |",
+    ])
+    assert words_before_first_result(page) == (2 + 4 + 3 + 2 + 4, True)
+    assert words_before_first_result("# T\n\nfive words and no table") == (5, False)
+    assert words_before_first_result("# T\n\nthree short words\n\n![a figure](f.png)\n\nmore words after") == (3, True)
+    assert words_before_first_result("# T\n\none two\n| a | b |\n") == (2, True)
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_page_leads_with_its_results(page):
+    """At most 300 prose words before a result page's first table or figure (issue 33: the answer
+    in a few bullets, then its table and figure; the setup, limits and investigations after)."""
+    words, has_result = words_before_first_result(page.read_text())
+    if has_result:
+        assert words <= MAX_WORDS_BEFORE_RESULTS, f"docs/{page.name}: {words} words before its first table or figure"
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_page_does_not_speak_of_sessions(page):
+    """A page states facts (with dates or machines where they matter), not who did what when."""
+    found = [m.group(0) for m in SESSIONS.finditer(page.read_text())]
+    assert not found, f"docs/{page.name} says {found}"
