@@ -5,7 +5,7 @@ networks, replay buffer, losses and update, training loop with evaluation. The r
 
     python ddpg.py --env walker-walk --seed 0
 
-Every default is SpinningUp's (the paper keeps them; DESIGN.md section 2). Outputs go to
+Every default is SpinningUp's (the paper keeps them; docs/design.md section 2). Outputs go to
 {logdir}/{env}__{exp_name}__s{seed}/: TensorBoard events, progress.csv (one row per epoch),
 config.json, final_model.pt, and while it runs checkpoint.pt (the latest, for --resume; removed at
 the end unless --keep-checkpoint).

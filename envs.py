@@ -17,7 +17,9 @@ float32 `Box` action space:
   (such as, perhaps, the paper's) simulated these bodies; docs/results.md section 5.
 * PyBullet tasks by gymnasium id (`AntBulletEnv-v0`, `HopperBulletEnv-v0`, ...), registered by
   the pybullet-envs-gymnasium package, terminations kept.
-* Any other registered gymnasium id with a Box action space (`Pendulum-v1`, ...).
+* Any other registered gymnasium id with a Box action space (`Pendulum-v1`, ...), or, as in
+  `gymnasium.make`, `module:EnvName-v0`: the module is imported (it registers the id), then the id
+  is made (your own task, without editing this file).
 
 `python envs.py` lists the known names; `python envs.py walker-walk` runs one random episode.
 """
@@ -25,6 +27,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import difflib
+import importlib
 import os
 import sys
 import warnings
@@ -39,7 +42,8 @@ import numpy as np  # noqa: E402
 
 FAMILIES = ("DeepMind Control Suite 'domain-task' (e.g. walker-walk; 'domain-task-legacyinertia': MuJoCo < 2.1.2's capsule inertia)",
             "PyBullet gymnasium ids (e.g. HopperBulletEnv-v0)",
-            "other registered gymnasium ids with a Box action space (e.g. Pendulum-v1)")
+            "other registered gymnasium ids with a Box action space (e.g. Pendulum-v1), or 'module:EnvName-v0' "
+            "(the module imported first, as gymnasium.make does)")
 
 
 class UnknownEnvError(ValueError):
@@ -166,6 +170,25 @@ def _unknown(env_id):
                            " `python envs.py` lists every name.")
 
 
+def _import_registering_module(env_id):
+    """'module:EnvName-v0' as gymnasium.make reads it: import the module (which registers the id),
+    return the id. A module that cannot be imported, or registers no such id, is an UnknownEnvError
+    naming which. Python looks for the module on sys.path: the folder of the script run, then PYTHONPATH."""
+    module, name = env_id.split(":", 1)
+    try:
+        importlib.import_module(module)
+    except Exception as e:  # ImportError, or whatever the module's own code raised: one line either way
+        what = (str(e).strip().splitlines() or [""])[0]
+        raise UnknownEnvError(f"--env {env_id}: cannot import module {module!r} ({type(e).__name__}: {what}); "
+                              "Python must find it in the scripts' folder or on PYTHONPATH") from None
+    if name not in gym.registry:
+        close = difflib.get_close_matches(name, list(gym.registry), n=5, cutoff=0.5)
+        hint = f" Closest registered ids: {', '.join(close)}." if close else ""
+        raise UnknownEnvError(f"--env {env_id}: module {module!r} was imported, but no environment {name!r} is "
+                              f"registered.{hint}")
+    return name
+
+
 def make_env(env_id, seed=None, render_mode=None):
     """Create `env_id` with float32 flat observations and a float32 action Box, seeded with `seed`.
 
@@ -175,6 +198,8 @@ def make_env(env_id, seed=None, render_mode=None):
     FRAME_SIZE; headless through EGL). Rendering does not change what the env computes."""
     if render_mode not in (None, "rgb_array"):
         raise RenderError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+    if ":" in env_id:
+        env_id = _import_registering_module(env_id)
     if "Bullet" in env_id:
         _register_pybullet()
     if env_id in gym.registry:

@@ -1,12 +1,12 @@
 """Run infrastructure shared by sac.py, sarc.py, td3.py and ddpg.py: none of it is algorithm.
 
-It holds what a run needs around the algorithm (DESIGN.md sections 1 and 4): the flags that only
-say how and where to run, the run directory and its refusal to overwrite a run, checkpoints
-(atomic, with a fallback and a compatibility check) and --resume (RNG states, the episode in
-flight replayed), progress.csv and TensorBoard, the evaluation of test episodes (by default in a
-child process), the progress line, non-finite checks, config.json, exit codes. The algorithm
-files keep their flags, networks, replay buffer, losses, update and training loop, and call
-`Run` where the loop needs bookkeeping.
+It holds what a run needs around the algorithm (docs/design.md sections 1, 4, 8 and 9): the flags
+that only say how and where to run, the run directory and its refusal to overwrite a run (--resume
+moves one that has no checkpoint aside and starts afresh), checkpoints (atomic, with a fallback and
+a compatibility check) and --resume (RNG states, the episode in flight replayed), progress.csv and
+TensorBoard, the evaluation of test episodes (by default in a child process), the progress line,
+non-finite checks, config.json, exit codes. The algorithm files keep their flags, networks, replay
+buffer, losses, update and training loop, and call `Run` where the loop needs bookkeeping.
 """
 import argparse
 import csv
@@ -184,11 +184,40 @@ def save_checkpoint(state, run_dir):
             os.replace(path, os.path.join(run_dir, "checkpoint.prev.pt"))
         os.replace(path + ".new", path)
     except OSError as e:
-        raise RunError(f"could not write a checkpoint in {run_dir} at step {state['t']} ({e.strerror or e}); "
-                       "the previous checkpoint is kept: free space and --resume", EXIT_CHECKPOINT_FAILED)
+        failed = f"could not write a checkpoint in {run_dir} at step {state['t']} ({e.strerror or e})"
+        if any(os.path.exists(os.path.join(run_dir, name)) for name in CHECKPOINTS):
+            raise RunError(f"{failed}; the previous checkpoint is kept: free space, then rerun the same command "
+                           "with --resume to continue from it", EXIT_CHECKPOINT_FAILED)
+        raise RunError(f"{failed}, and the run has no earlier checkpoint to continue from: free space, then rerun the "
+                       f"same command with --resume to start it afresh ({STALE_NOTE.format(run_dir)})",
+                       EXIT_CHECKPOINT_FAILED)
 
 
 CHECKPOINTS = ("checkpoint.pt", "checkpoint.pt.new", "checkpoint.prev.pt")
+RUN_FILES = ("progress.csv", "config.json", *CHECKPOINTS, "final_model.pt")  # a directory with one of them holds a run
+STALE_NOTE = "that directory is kept, moved to {}.stale-TIMESTAMP"
+
+
+def stale_path(run_dir):
+    """Where --resume moves a run directory that has no checkpoint (scripts/run_one.sh's name for it)."""
+    base = f"{run_dir}.stale-{time.strftime('%Y%m%d-%H%M%S')}"
+    path, n = base, 1
+    while os.path.exists(path):
+        path, n = f"{base}.{n}", n + 1
+    return path
+
+
+def already_holds(run_dir, present):
+    """The refusal of a run directory that holds a run (present: its RUN_FILES), naming the next step."""
+    holds, other = f"{run_dir} already holds a run", "choose another --exp-name, --seed or --logdir"
+    if "final_model.pt" in present:
+        if "checkpoint.pt" in present:
+            return f"{holds}, finished, its checkpoint kept: --resume with a larger --total-steps extends it, or {other}"
+        return f"{holds}, finished: {other} (or delete that directory)"
+    if present.intersection(CHECKPOINTS):
+        return f"{holds}: pass --resume to continue it from its checkpoint, or {other} (or delete that directory)"
+    return (f"{holds} that wrote no checkpoint, so it cannot be continued: pass --resume to start it afresh "
+            f"({STALE_NOTE.format(run_dir)}), or {other}")
 
 
 def safe_load(path):
@@ -225,24 +254,41 @@ def load_checkpoint(run_dir, args):
         return state
     final = os.path.join(run_dir, "final_model.pt")
     if not problems and os.path.exists(final):  # finished, and its checkpoint removed at the end
-        done = safe_load(final)["config"]["args"]["total_steps"]
+        try:
+            done = safe_load(final)["config"]["args"]["total_steps"]
+        except Exception as e:
+            raise RunError(f"--resume: no usable checkpoint in {run_dir} (final_model.pt is unreadable "
+                           f"({type(e).__name__}))")
         if args.total_steps <= done:
             raise RunError(f"{run_dir} is already complete ({done} steps)", 0)
         raise RunError(f"--resume: {run_dir} finished at {done} steps and removed its checkpoint, so it cannot be "
                        "extended (a run started with --keep-checkpoint can be)")
-    raise RunError(f"--resume: no usable checkpoint in {run_dir}" + (f" ({'; '.join(problems)})" if problems else ""))
+    if problems:
+        raise RunError(f"--resume: no usable checkpoint in {run_dir} ({'; '.join(problems)}): to start the run afresh, "
+                       "move that directory aside (or delete it) and run the command without --resume")
+    raise RunError(f"--resume: no usable checkpoint in {run_dir}: it holds no run; start one without --resume")
 
 
-def check_compatible(state, args, algo):
-    """--resume must not change what the run computes. A flag added after the checkpoint was
-    written is accepted at its off value (0, False)."""
+def check_compatible(state, args, algo, source="checkpoint"):
+    """--resume must not change what the run computes (source: where state's config comes from).
+    A flag added after the checkpoint was written is accepted at its off value (0, False)."""
     old = state["config"]["args"]
     if state["config"]["algo"] != algo:
-        raise RunError(f"--resume: the checkpoint in {run_dir_of(args)} was written by {state['config']['algo']}.py, not {algo}.py")
-    diff = [f"--{k.replace('_', '-')} {old.get(k)!r} (checkpoint) vs {v!r}" for k, v in vars(args).items()
+        raise RunError(f"--resume: the {source} in {run_dir_of(args)} was written by {state['config']['algo']}.py, not {algo}.py")
+    diff = [f"--{k.replace('_', '-')} {old.get(k)!r} ({source}) vs {v!r}" for k, v in vars(args).items()
             if k not in RESUMABLE_FLAGS and (old[k] != v if k in old else bool(v))]
     if diff:
-        raise RunError("--resume: flags differ from the checkpoint's: " + "; ".join(diff))
+        raise RunError(f"--resume: flags differ from the {source}'s: " + "; ".join(diff))
+
+
+def config_of(run_dir):
+    """The run directory's config.json, or None where it is missing or unreadable."""
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            config = json.load(f)
+        return config if isinstance(config, dict) and {"algo", "args"} <= set(config) else None
+    except (OSError, ValueError):
+        return None
 
 
 def versions():
@@ -543,17 +589,22 @@ class Run:
 
     def __init__(self, args, algo):
         self.args, self.algo, self.dir = args, algo, run_dir_of(args)
-        has_run = any(os.path.exists(os.path.join(self.dir, f))
-                      for f in ("progress.csv", "config.json", *CHECKPOINTS, "final_model.pt"))
-        self.state = None
-        if args.resume:
+        present = {f for f in RUN_FILES if os.path.exists(os.path.join(self.dir, f))}
+        self.state, self.stale = None, False
+        if args.resume and present and not present.intersection(CHECKPOINTS) and "final_model.pt" not in present:
+            # Stopped before its first checkpoint (or that one could not be written): nothing to continue,
+            # so start afresh, as the same command would, keeping the old directory (start() moves it).
+            config = config_of(self.dir)
+            if config is not None:
+                check_compatible({"config": config}, args, algo, "config.json")
+            self.stale = True
+        elif args.resume:
             self.state = load_checkpoint(self.dir, args)
             check_compatible(self.state, args, algo)
             if self.state["t"] >= args.total_steps and os.path.exists(os.path.join(self.dir, "final_model.pt")):
                 raise RunError(f"{self.dir} is already complete ({self.state['t']} steps); raise --total-steps to go on", 0)
-        elif has_run:
-            raise RunError(f"{self.dir} already holds a run: pass --resume to continue it, or choose another "
-                           "--exp-name, --seed or --logdir (or delete that directory)")
+        elif present:
+            raise RunError(already_holds(self.dir, present))
         self.device = torch.device("cuda" if args.device == "auto" and torch.cuda.is_available() else
                                    "cpu" if args.device == "auto" else args.device)
         if self.device.type == "cuda" and not torch.cuda.is_available():
@@ -588,6 +639,14 @@ class Run:
         Returns (t, o, ep_ret, ep_len) to continue from."""
         from torch.utils.tensorboard import SummaryWriter
         args, state, self.env = self.args, self.state, env
+        if self.stale:
+            stale = stale_path(self.dir)
+            try:
+                os.rename(self.dir, stale)
+            except OSError as e:
+                raise RunError(f"--resume: could not move {self.dir} aside to {stale} ({e.strerror or e})")
+            print(f"--resume: {self.dir} has no checkpoint to continue from; moved it to {stale} and starting "
+                  "the run afresh", file=sys.stderr, flush=True)
         os.makedirs(self.dir, exist_ok=True)
         t, ep_ret, ep_len, self.elapsed = 0, 0.0, 0, 0.0
         o = self.reset(env)
@@ -619,7 +678,9 @@ class Run:
                        "torch_threads": torch.get_num_threads()}
         with open(os.path.join(self.dir, "config.json"), "w") as f:
             json.dump(self.config, f, indent=2)
-        self.writer = SummaryWriter(self.dir, purge_step=t if state is not None else None)
+        # On resume TensorBoard drops the events at steps >= purge_step: those after the checkpoint.
+        # Step t's own (its epoch's row, an episode ending there) came before it, and are kept.
+        self.writer = SummaryWriter(self.dir, purge_step=t + 1 if state is not None else None)
         self.csv = ProgressCsv(os.path.join(self.dir, "progress.csv"), t if state is not None else None)
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda signum, frame: self.stopped.append(signum))

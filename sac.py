@@ -5,7 +5,7 @@ replay buffer, losses and update, training loop with evaluation. The run's bookk
 
     python sac.py --env walker-walk --seed 0
 
-Every default is SpinningUp's (the paper keeps them; DESIGN.md section 2). Outputs go to
+Every default is SpinningUp's (the paper keeps them; docs/design.md section 2). Outputs go to
 {logdir}/{env}__{exp_name}__s{seed}/: TensorBoard events, progress.csv (one row per epoch),
 config.json, final_model.pt, and while it runs checkpoint.pt (the latest, for --resume; removed at
 the end unless --keep-checkpoint).
@@ -51,7 +51,7 @@ def parse_args(argv=None):
     a("--autotune", action="store_true", help="learn alpha towards entropy -|A| (off: the paper keeps alpha fixed)")
     a("--policy-delay", type=pos_int, default=1, help="actor step on every n-th critic step (2 = the paper's delayed SAC)")
     a("--q-push", type=finite_float, default=0.0, help="C: adds -C mean(q) per critic to the critic loss (not in "
-      "the paper; C = kappa is the push SARC exerts at --kink-grad 1, without its L1 part; DESIGN.md section 3)")
+      "the paper; C = kappa is the push SARC exerts at --kink-grad 1, without its L1 part; docs/design.md section 3)")
     p.add_run_flags(ALGO)  # --logdir, --exp-name, --resume, --device, ... (runlib.py)
     return p.parse_args(argv)
 
@@ -198,7 +198,7 @@ class Agent:
         q = self.qf(o, a)
         qf_mse = ((q - y) ** 2).mean(1).sum()
         qf_loss, stats = qf_mse, {"qf_values": q.detach().mean()}
-        if self.args.q_push:  # -C mean(q) per critic: a constant upward pull on every q (DESIGN.md section 3)
+        if self.args.q_push:  # -C mean(q) per critic: a constant upward pull on every q (docs/design.md section 3)
             q_push = -self.args.q_push * q.mean(1).sum()
             qf_loss = qf_loss + q_push
             stats.update(qf_mse=qf_mse.detach(), q_push=q_push.detach())

@@ -6,9 +6,9 @@ The run's bookkeeping (checkpoints, resume, logs, the evaluation process) is run
     python sarc.py --env walker-walk --seed 0
 
 `diff sac.py sarc.py` shows exactly what SARC adds: the retrospective term, the previous
-critics phi_prev and their flags (DESIGN.md section 3).
+critics phi_prev and their flags (docs/design.md section 3).
 
-Every default is SpinningUp's (the paper keeps them; DESIGN.md section 2). Outputs go to
+Every default is SpinningUp's (the paper keeps them; docs/design.md section 2). Outputs go to
 {logdir}/{env}__{exp_name}__s{seed}/: TensorBoard events, progress.csv (one row per epoch),
 config.json, final_model.pt, and while it runs checkpoint.pt (the latest, for --resume; removed at
 the end unless --keep-checkpoint).
@@ -54,7 +54,7 @@ def parse_args(argv=None):
     a("--autotune", action="store_true", help="learn alpha towards entropy -|A| (off: the paper keeps alpha fixed)")
     a("--policy-delay", type=pos_int, default=1, help="actor step on every n-th critic step (2 = the paper's delayed SAC)")
     a("--q-push", type=finite_float, default=0.0, help="C: adds -C mean(q) per critic to the critic loss (not in "
-      "the paper; C = kappa is the push SARC exerts at --kink-grad 1, without its L1 part; DESIGN.md section 3)")
+      "the paper; C = kappa is the push SARC exerts at --kink-grad 1, without its L1 part; docs/design.md section 3)")
     a("--kappa", type=nonneg_float, default=2.0, help="weight of the retrospective term (paper: 2 on every task)")
     a("--prev-update-every", type=pos_int, default=1, help="phi_prev <- phi every this many gradient steps (Algorithm 1: 1)")
     a("--kink-grad", type=float, default=1.0, help="derivative of |q - q_prev| at q == q_prev (1 reproduces the "
@@ -227,7 +227,7 @@ class Agent:
         qf_loss, stats = qf_mse + retro_loss, {"qf_values": q.detach().mean(), "qf_mse": qf_mse.detach(),
                                                "retro_loss": retro_loss.detach(), "retro_l1": (q - y).detach().abs().mean(),
                                                "retro_gap": gap_abs.detach().mean()}
-        if self.args.q_push:  # -C mean(q) per critic: a constant upward pull on every q (DESIGN.md section 3)
+        if self.args.q_push:  # -C mean(q) per critic: a constant upward pull on every q (docs/design.md section 3)
             q_push = -self.args.q_push * q.mean(1).sum()
             qf_loss = qf_loss + q_push
             stats.update(qf_mse=qf_mse.detach(), q_push=q_push.detach())

@@ -1,6 +1,6 @@
 # shellcheck shell=bash
 # shellcheck disable=SC2034  # the variables set here are used by the scripts that source this
-# The paper's experiments (DESIGN.md section 6) as sweep presets. Sourced by scripts/lib.sh.
+# The paper's experiments (docs/design.md section 6) as sweep presets. Sourced by scripts/lib.sh.
 #
 # A preset is a task list and a list of variants. A variant is one line
 #     SCRIPT EXP_NAME [FLAGS...]
@@ -19,7 +19,7 @@ LEGACY_DMC_TASKS=$(for t in $DMC_TASKS; do printf '%s ' "$t-legacyinertia"; done
 BULLET_TASKS="AntBulletEnv-v0 HalfCheetahBulletEnv-v0 HopperBulletEnv-v0 ReacherBulletEnv-v0 Walker2DBulletEnv-v0"
 PAPER_FLAGS="--total-steps 2000000"
 PRESETS="table1 pybullet delayed alpha qerror net400300 table1_100k pybullet_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard mechanism autotune fingerspin fingerspin_legacy kappa"
-STUDY_PRESETS="table1_100k pybullet_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard mechanism autotune fingerspin fingerspin_legacy kappa"  # ours, beyond the paper (DESIGN.md section 6)
+STUDY_PRESETS="table1_100k pybullet_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard mechanism autotune fingerspin fingerspin_legacy kappa"  # ours, beyond the paper (docs/design.md section 6)
 
 # preset_describe NAME: one line for --help and --list-presets.
 preset_describe() {

@@ -1,5 +1,5 @@
 """Stand-in for sarc.py / sac.py / td3.py / ddpg.py that follows their run-directory contract
-(DESIGN.md section 4) without training, so the sweep tooling can be tested in seconds.
+(docs/design.md section 4) without training, so the sweep tooling can be tested in seconds.
 
 Link or copy it as sarc.py, sac.py, td3.py, ddpg.py in a folder and point SARC_SCRIPTS_DIR
 there: the algorithm is the name it is run under, and each name accepts the flags of the real

@@ -116,6 +116,7 @@ def test_all_checkpoints_corrupt_is_refused(finished):
             f.write(b"garbage")
     p = run_script("sarc.py", logdir, *args, "--resume", check=False)
     assert p.returncode == 2 and "no usable checkpoint" in p.stderr and "Traceback" not in p.stderr
+    assert "checkpoint.pt is unreadable" in p.stderr and "move that directory aside" in p.stderr
 
 
 def test_resume_with_mismatched_flags_or_algorithm_is_refused(finished):
@@ -201,13 +202,61 @@ def test_disk_full_while_checkpointing_keeps_previous(tmp_path, monkeypatch):
     with pytest.raises(runlib.RunError) as e:
         sac.train(sac.parse_args(flags))
     assert e.value.code == runlib.EXIT_CHECKPOINT_FAILED and "No space left on device" in str(e.value)
-    assert "at step 200" in str(e.value)
+    assert "at step 200" in str(e.value) and "the previous checkpoint is kept" in str(e.value)
     path = run_dir(tmp_path, "Pendulum-v1", "sac")
     assert sorted(f for f in os.listdir(path) if f.startswith("checkpoint")) == ["checkpoint.pt"]
     assert runlib.safe_load(os.path.join(path, "checkpoint.pt"))["t"] == 100
     monkeypatch.setattr(torch, "save", real_save)  # space freed: the run continues from step 100
     sac.train(sac.parse_args([*flags, "--resume"]))
     assert [r["step"] for r in read_progress(path)] == [200, 400]
+
+
+def test_first_checkpoint_not_written_then_following_the_messages_restarts_the_run(tmp_path, monkeypatch, capsys):
+    """A full disk at the first checkpoint leaves a run with no checkpoint. Its exit-4 message, and the
+    plain command's refusal, say so and name --resume; --resume keeps the old directory (moved aside)
+    and starts afresh, as an uninterrupted run. No message sends the user back to another."""
+    flags = ["--env", "Pendulum-v1", "--total-steps", "200", "--steps-per-epoch", "100", "--start-steps", "50",
+             "--update-after", "50", "--checkpoint-every", "150", "--eval-episodes", "1", "--batch-size", "16",
+             "--no-eval-process"]
+
+    def run(logdir, *extra):
+        """sac.py's main as the command line runs it: (exit code, stderr)."""
+        try:
+            sac.main(["--logdir", str(logdir), *flags, *extra])
+            code = 0
+        except SystemExit as e:
+            code = e.code
+        return code, capsys.readouterr().err
+
+    run(tmp_path / "uninterrupted")
+    real_save = torch.save
+
+    def full_disk(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", full_disk)
+    path = run_dir(tmp_path, "Pendulum-v1", "sac")
+    code, err = run(tmp_path)
+    assert code == runlib.EXIT_CHECKPOINT_FAILED and len(err.strip().splitlines()) == 1
+    assert "at step 150 (No space left on device), and the run has no earlier checkpoint" in err
+    assert "rerun the same command with --resume to start it afresh" in err and f"{path}.stale-TIMESTAMP" in err
+    old = {f: open(os.path.join(path, f), "rb").read() for f in ("progress.csv", "config.json")}  # epoch 1's row
+    monkeypatch.setattr(torch, "save", real_save)  # space freed
+
+    code, err = run(tmp_path)  # the same command again: refused, naming --resume
+    assert code == 2 and "already holds a run that wrote no checkpoint" in err and "pass --resume to start it afresh" in err
+    code, err = run(tmp_path, "--resume", "--gamma", "0.9")  # not the same command: refused, nothing moved
+    assert code == 2 and "flags differ from the config.json's: --gamma 0.99 (config.json) vs 0.9" in err
+    assert sorted(os.listdir(tmp_path)) == [os.path.basename(path), "uninterrupted"]
+    code, err = run(tmp_path, "--resume")
+    assert code == 0 and len(err.strip().splitlines()) == 1
+    stale = err.split("moved it to ")[1].split(" and starting the run afresh")[0]
+    assert stale.startswith(f"{path}.stale-") and f"{path} has no checkpoint to continue from" in err
+    assert {f: open(os.path.join(stale, f), "rb").read() for f in old} == old  # the old directory, kept as it was
+    assert read_progress(path) == read_progress(run_dir(tmp_path / "uninterrupted", "Pendulum-v1", "sac"))
+    assert [r["step"] for r in read_progress(path)] == [100, 200]
+    code, err = run(tmp_path)  # and now it is a finished run
+    assert code == 2 and "already holds a run, finished: choose another --exp-name" in err
 
 
 def test_pybullet_resume_mid_episode_equals_uninterrupted(tmp_path):

@@ -131,7 +131,7 @@ def assert_grads_equal(got, loss, params):
 
 @pytest.mark.parametrize("kappa", [0, 1, 2])
 def test_sarc_gradient_is_mse_plus_pinball_at_tau(kappa):
-    """DESIGN.md section 3: at --kink-grad 1 with phi_prev = phi, SARC's critic loss has the gradient
+    """docs/design.md section 3: at --kink-grad 1 with phi_prev = phi, SARC's critic loss has the gradient
     of MSE + (2 kappa + 2) pinball_tau(y - q), tau = (2 kappa + 1) / (2 kappa + 2), per critic."""
     got, _, ref_qf, q, y = critic_grad(sarc, "--kappa", str(kappa), "--kink-grad", "1", "--prev-update-every", "1")
     tau = (2 * kappa + 1) / (2 * kappa + 2)
@@ -361,7 +361,7 @@ def test_refuses_to_overwrite_a_run(tmp_path):
     run_script("sac.py", tmp_path, *args)
     before = open(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sac"), "progress.csv")).read()
     p = run_script("sac.py", tmp_path, *args, check=False)
-    assert p.returncode == 2 and "already holds a run" in p.stderr and "--resume" in p.stderr
+    assert p.returncode == 2 and "already holds a run, finished: choose another --exp-name" in p.stderr
     assert "Traceback" not in p.stderr
     assert open(os.path.join(run_dir(tmp_path, "Pendulum-v1", "sac"), "progress.csv")).read() == before
 

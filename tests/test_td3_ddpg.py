@@ -380,6 +380,6 @@ def test_refuses_to_overwrite_a_run(tiny_run):
     logdir, path, _ = tiny_run("td3.py", "Pendulum-v1")
     before = open(os.path.join(path, "progress.csv")).read()
     p = run_script("td3.py", logdir, "--env", "Pendulum-v1", *TINY, check=False)
-    assert p.returncode == 2 and "already holds a run" in p.stderr and "--resume" in p.stderr
+    assert p.returncode == 2 and "already holds a run, finished, its checkpoint kept: --resume with a larger" in p.stderr
     assert "Traceback" not in p.stderr
     assert open(os.path.join(path, "progress.csv")).read() == before

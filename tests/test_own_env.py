@@ -1,0 +1,53 @@
+"""Your own environment: `--env module:EnvName-v0` imports the module (which registers the id), then
+makes the id, as gymnasium.make does, in the four scripts and the sweep. tests/tiny_env.py is such
+a module: Tiny-v0, a 2-D point task whose registration limits episodes to 50 steps."""
+import os
+import subprocess
+
+import pytest
+
+import ddpg
+import sarc
+import td3
+from helpers import ROOT, TINY, read_progress, run_dir, run_script, tensorboard_scalars
+
+TINY_ENV = "tests.tiny_env:Tiny-v0"
+LIMIT = 50  # Tiny-v0's max_episode_steps; TINY's --max-ep-len is 100, so only the registration ends episodes at 50
+BOUND = 2 * 2 ** 0.5  # |reward| = distance from the origin, at most that of a corner of [-2, 2]^2
+
+
+def test_sac_trains_on_an_env_from_a_module_as_a_user_runs_it(tmp_path):
+    run_script("sac.py", tmp_path, "--env", TINY_ENV, *TINY)
+    path = run_dir(tmp_path, TINY_ENV, "sac")
+    rows = read_progress(path)
+    assert [r["step"] for r in rows] == [200, 400]
+    # one test episode of at most 50 steps of reward in [-BOUND, 0]
+    assert all(-LIMIT * BOUND <= r["test_return"] <= 0 for r in rows)
+    lengths = [v for _, v in tensorboard_scalars(path)["charts/episodic_length"]]
+    assert len(lengths) >= 400 // LIMIT - 1 and max(lengths) == LIMIT  # the registration's time limit ends them
+
+
+@pytest.mark.parametrize("module", [sarc, td3, ddpg], ids=lambda m: m.__name__)
+def test_every_script_accepts_an_env_from_a_module(tmp_path, module):
+    module.main(["--logdir", str(tmp_path), "--env", TINY_ENV, *TINY, "--total-steps", "200"])
+    rows = read_progress(run_dir(tmp_path, TINY_ENV, module.__name__))
+    assert [r["step"] for r in rows] == [200] and -LIMIT * BOUND <= rows[0]["test_return"] <= 0
+
+
+@pytest.mark.parametrize("env,named", [
+    ("tests.no_such_module:Tiny-v0", "cannot import module 'tests.no_such_module' (ModuleNotFoundError"),
+    ("tests.tiny_env:Tiny-v9", "module 'tests.tiny_env' was imported, but no environment 'Tiny-v9' is registered. "
+                               "Closest registered ids: Tiny-v0"),
+])
+def test_bad_module_or_id_is_one_line_exit_2(tmp_path, env, named):
+    p = run_script("sac.py", tmp_path, "--env", env, *TINY, check=False)
+    assert p.returncode == 2 and p.stderr.startswith(f"sac.py: --env {env}: {named}"), p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and not os.path.exists(run_dir(tmp_path, env, "sac"))
+
+
+def test_sweep_runs_an_env_from_a_module(tmp_path):
+    p = subprocess.run(["bash", os.path.join(ROOT, "scripts", "sweep.sh"), "--algos", "sac", "--envs", TINY_ENV,
+                        "--seeds", "0", "--jobs", "1", "--logdir", str(tmp_path), "--", *TINY, "--total-steps", "200"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0 and "1 runs: 1 done" in p.stdout, p.stdout + p.stderr
+    assert [r["step"] for r in read_progress(run_dir(tmp_path, TINY_ENV, "sac"))] == [200]
