@@ -32,7 +32,7 @@ def one_thread():
 
 # Runs that a module's tests share (module-scoped fixtures), each made once: with pytest-xdist
 # (the README's `-n 2 --dist loadgroup`), the tests that use one go to the same worker.
-SHARED_RUNS = ("full_run", "finished_run", "tiny_run", "video_run")
+SHARED_RUNS = ("full_run", "finished_run", "tiny_run", "video_run", "autotune_run", "enjoy_run")
 
 
 @pytest.hookimpl(tryfirst=True)  # before xdist's own hook, which reads the marks

@@ -67,3 +67,16 @@ def write_run(logdir, env, exp, seed, returns, steps=None, q_error=None):
     lines += [f"{i + 1},{s},{r},1.5,{q},0.1,{i}" for i, (s, r, q) in enumerate(zip(steps, returns, q_error))]
     (d / "progress.csv").write_text("\n".join(lines) + "\n")
     return d
+
+
+def welch_by_hand(a, b):
+    """Welch's t and its two-sided p from the formula: t = (mean a - mean b) / sqrt(s_a^2/n_a +
+    s_b^2/n_b) on the Welch-Satterthwaite degrees of freedom (what scripts/stats.py is checked against)."""
+    import math
+    import numpy as np
+    from scipy.stats import t as student
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    t = (a.mean() - b.mean()) / math.sqrt(va + vb)
+    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
+    return t, 2 * student.sf(abs(t), df)

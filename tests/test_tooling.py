@@ -39,7 +39,7 @@ OLD = [f"{t}-legacyinertia" for t in DMC6]
 BULLET5 = ["AntBulletEnv-v0", "HalfCheetahBulletEnv-v0", "HopperBulletEnv-v0", "ReacherBulletEnv-v0",
            "Walker2DBulletEnv-v0"]
 SEEDS = range(5)
-# The paper's experiments (DESIGN.md section 6), written out independently of presets.sh:
+# The paper's experiments (docs/design.md section 6), written out independently of presets.sh:
 # preset: (tasks, {exp name: (script, flags)}).
 PAPER_EXPERIMENTS = {
     "table1": (OLD, {"sarc": ("sarc", []), "sac": ("sac", []), "td3": ("td3", []), "ddpg": ("ddpg", [])}),
@@ -137,7 +137,7 @@ def test_preset_dry_run_expands_to_the_papers_runs(preset, fake_dir, tmp_path):
     assert not (tmp_path / "runs").exists(), "a dry run must not create anything"
 
 
-# Our studies (issue 15, DESIGN.md section 6), written out independently of presets.sh:
+# Our studies (issue 15, docs/design.md section 6), written out independently of presets.sh:
 # preset: (tasks, total steps, {exp name: (script, flags)}).
 STUDIES = {
     "table1_100k": (OLD, "100000", {a: (a, ["--checkpoint-every", "20000"]) for a in ("sarc", "sac", "td3", "ddpg")}),
