@@ -3,10 +3,10 @@ and aligning them, plus the names and orders used in figures and tables. Shared 
 table.py.
 
 A run directory is {logdir}/{env}__{exp_name}__s{seed}/ holding progress.csv, one row per epoch
-with the columns epoch, step, test_return, test_return_std, q_error, ... (DESIGN.md section 4).
+with the columns epoch, step, test_return, test_return_std, q_error, ... (docs/design.md section 4).
 Directories moved aside by the sweep ({name}.stale-{time}) and hidden ones are ignored. One
 column is derived: q_gap = q_s0a0 - mc_return (the critic's Q(s0, a0) of the test episodes minus
-their discounted Monte-Carlo return; DESIGN.md section 4 says how to read it).
+their discounted Monte-Carlo return; docs/design.md section 4 says how to read it).
 """
 import csv
 import fnmatch
@@ -115,9 +115,12 @@ def load_runs(logdirs, envs=None, exps=None):
 
 # The authors' released curves (results/reference/authors_curves.csv): one row per (algo, task,
 # seed, epoch); their column names mapped to ours. mean_q1 is their critic 1's mean Q over the
-# epoch's gradient steps, our qf_values the mean over both critics.
+# epoch's gradient steps, our qf_values the mean over both critics; log_pi is the mean log pi(a|s)
+# of the actor updates in both. ep_len, ep_return (the epoch's training episodes) and test_ep_len
+# keep their names (our progress.csv has none of the three today).
 REFERENCE_COLUMNS = {"test_return": "test_return", "test_return_std": "test_return_std", "mean_q1": "qf_values",
-                     "loss_q": "qf_loss", "loss_retro": "retro_loss", "time_s": "time"}
+                     "loss_q": "qf_loss", "loss_retro": "retro_loss", "time_s": "time", "log_pi": "log_pi",
+                     "ep_len": "ep_len", "test_ep_len": "test_ep_len", "ep_return": "ep_return"}
 
 
 def load_reference(path, envs=None, exps=None):

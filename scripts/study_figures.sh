@@ -57,6 +57,7 @@ RP=docs/reproduction
 T=results/table1_100k
 FL=results/fingerspin_legacy
 E=results/envseed1_reacherhard
+E23=results/envseed23_reacherhard
 EW=results/envseed1_walkerwalk_20k
 mkdir -p "$RP"
 if [[ -d $T ]]; then
@@ -84,6 +85,11 @@ if [[ -d $T ]]; then
         --against sac --stats --compare sac_envseed1 sac --bootstrap 2000 --out $RP/envseed1_sac.md
     python scripts/plot.py $E $T --algos sac sarc sac_envseed1 sarc_envseed1 --envs 'reacher-hard*' --reference $REF \
         --max-step 100000 --out $RP/envseed1_reacherhard.png
+  fi
+  # how far sarc.py's cell mean moves from one shared stream to another: --env-seed 1, 2, 3 beside our own streams
+  if [[ -d $E23 && -d $E ]]; then
+    python scripts/table.py $E23 $E $T --algos sarc sarc_envseed1 sarc_envseed2 sarc_envseed3 --envs 'reacher-hard*' \
+        --step 40000 100000 --reference $REF --against sarc --out $RP/envseed23_reacherhard.md
   fi
   # the mean-Q cell that differs, sac walker-walk: sac and sarc's first epochs on every task, and
   # sac on walker-walk with the authors' one env stream (--env-seed 1, 20k steps)
@@ -120,13 +126,25 @@ if [[ -d $A6 && -d $T ]]; then
 fi
 # their final actors on both physics, beside the return they logged
 python scripts/authors_actors.py --jobs 2 --out $RP/actors.md --per-actor $RP/actors_each.md
-# Put each table into its page (docs/results.md, docs/reproduction.md, docs/autotune6.md), between its markers <!-- table: FILE --> and <!-- end table -->.
+# docs/pybullet.md: Appendix A at 100k steps (sac and sarc on the five PyBullet tasks), against the authors' runs
+PB=docs/pybullet
+mkdir -p "$PB"
+# their final PyBullet actors in our tasks, beside the return they logged
+python scripts/authors_actors.py --suite pybullet --jobs 2 --out $PB/actors.md --per-actor $PB/actors_each.md
+# what their logs show: episode lengths of the first epochs, the time limit, one env stream or one per run
+python scripts/pybullet_logs.py --runs results/pybullet_100k --random-seeds 0 1 2 3 4 --early $PB/early_epochs.md \
+    --streams $PB/streams.md
+# where SARC helps: SARC - SAC at 100k on the eleven tasks (six DMC on the old inertia, five PyBullet), ours and theirs
+GAIN_RUNS="results/table1_100k results/fingerspin_legacy"
+if [[ -d results/pybullet_100k ]]; then GAIN_RUNS="$GAIN_RUNS results/pybullet_100k"; fi
+python scripts/sarc_gain.py $GAIN_RUNS --reference $REF --step 100000 --out $PB/sarc_gain.md --plot $PB/sarc_gain.png
+# Put each table into its page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md), between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'
 import re
 def fill(m):
     body = open(m.group(1)).read().strip()
     return f"{m.group(0).split('-->')[0]}-->\n{body}\n<!-- end table -->"
-for page in ("docs/results.md", "docs/reproduction.md", "docs/autotune6.md"):
+for page in ("docs/results.md", "docs/reproduction.md", "docs/autotune6.md", "docs/pybullet.md"):
     text = open(page).read()
     new = re.sub(r"<!-- table: (\S+) -->.*?<!-- end table -->", fill, text, flags=re.S)
     open(page, "w").write(new)

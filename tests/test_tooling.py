@@ -789,7 +789,7 @@ def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, 
     assert not any(d[1] and "SAC, authors" in d[1] for d in drawn)  # no SAC reference for walker-stand
 
 
-@pytest.mark.parametrize("page, folder, n_commands", [("results.md", "results", 21), ("reproduction.md", "reproduction", 16),
+@pytest.mark.parametrize("page, folder, n_commands", [("results.md", "results", 21), ("reproduction.md", "reproduction", 17),
                                                      ("autotune6.md", "autotune6", 6)])
 def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, folder, n_commands):
     """Each page (docs/results.md, docs/reproduction.md, docs/autotune6.md) shows every command of
@@ -808,7 +808,7 @@ def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, 
         for k, v in sorted(variables.items(), key=lambda kv: -len(kv[0])):  # $EW before $E
             line = line.replace(f"${k}", v)
         words = shlex.split(line)
-        if not flag(words, "--out").startswith(f"docs/{folder}/"):
+        if "--out" not in words or not flag(words, "--out").startswith(f"docs/{folder}/"):
             continue
         outs.add(flag(words, "--out"))
         for extra in ("--per-actor", "--plot"):  # a second file written beside the table
