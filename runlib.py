@@ -434,7 +434,7 @@ def evaluate(agent, test_env, args, video=None):
     """Deterministic test episodes; online Q-error (paper section 6.3): Q(s0, a0) of the first
     deterministic action against the discounted Monte-Carlo return of that episode. video: a
     path to write the first episode to (one frame per step); a failure to write it is a warning."""
-    rets, q0s, mcs = [], [], []
+    rets, q0s, mcs, lens = [], [], [], []
     for i in range(args.eval_episodes):
         o, _ = test_env.reset()
         ep_ret, mc, discount, done, ep_len = 0.0, 0.0, 1.0, False, 0
@@ -456,10 +456,12 @@ def evaluate(agent, test_env, args, video=None):
                       file=sys.stderr)
         rets.append(ep_ret)
         mcs.append(mc)
+        lens.append(ep_len)
     if not rets:
         return {}
     q0s, mcs = np.array(q0s), np.array(mcs)
     return {"test_return": float(np.mean(rets)), "test_return_std": float(np.std(rets)),
+            "test_ep_len": float(np.mean(lens)),  # PyBullet's episodes end when the robot falls
             "q_error": float(np.mean((q0s - mcs) ** 2)), "q_s0a0": float(q0s.mean()), "mc_return": float(mcs.mean())}
 
 
@@ -619,6 +621,7 @@ class Run:
         random.seed(args.seed)
         np.random.seed(args.seed)
         torch.manual_seed(args.seed)
+        self.episodes = []  # (return, length) of the training episodes ended in this epoch
         self.stopped = []  # set by SIGTERM / SIGINT: checkpoint at the end of the current step, then exit
         self.evaluator = None
 
@@ -654,6 +657,7 @@ class Run:
             agent.load_state_dict(state["agent"])
             rb.load_state_dict(state["buffer"])
             t, ep_ret, ep_len, self.elapsed, self.ep_rng = (state[k] for k in ("t", "ep_ret", "ep_len", "elapsed", "ep_rng"))
+            self.episodes = list(state.get("episodes", []))  # a checkpoint written before this column: none
             random.setstate(state["rng"]["python"])
             np.random.set_state(state["rng"]["numpy"])
             torch.set_rng_state(state["rng"]["torch"])
@@ -689,6 +693,7 @@ class Run:
         return t, o, ep_ret, ep_len
 
     def log_episode(self, t, ep_ret, ep_len):
+        self.episodes.append((float(ep_ret), int(ep_len)))  # for the epoch's ep_return, ep_len (SpinningUp's EpRet, EpLen)
         self.writer.add_scalar("charts/episodic_return", ep_ret, t)
         self.writer.add_scalar("charts/episodic_length", ep_len, t)
 
@@ -700,6 +705,9 @@ class Run:
         TensorBoard; then its test episodes, whose row goes to progress.csv when they are in."""
         sps = (t - self.t_epoch_start) / (time.time() - self.t_epoch)
         row = {"epoch": t // self.args.steps_per_epoch, "step": t}
+        if self.episodes:  # the training episodes that ended in this epoch
+            row["ep_return"], row["ep_len"] = (float(np.mean(x)) for x in zip(*self.episodes))
+        self.episodes = []
         for k, v in reduce_logs(agent, t).items():
             self.writer.add_scalar(k, v, t)
             row[k.split("/", 1)[1]] = v
@@ -724,7 +732,7 @@ class Run:
         check_finite(agent, t)  # never replace the last good checkpoint with a broken one
         env = self.env
         save_checkpoint({
-            "t": t, "ep_ret": ep_ret, "ep_len": ep_len, "ep_rng": self.ep_rng, "obs": o,
+            "t": t, "ep_ret": ep_ret, "ep_len": ep_len, "ep_rng": self.ep_rng, "obs": o, "episodes": list(self.episodes),
             "elapsed": self.elapsed + time.time() - self.t_start,
             "agent": agent.state_dict(), "buffer": rb.state_dict(), "logs": dict(agent.logs), "config": self.config,
             "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),

@@ -34,9 +34,11 @@ def run_dir(logdir, env, exp_name, seed=0):
 
 
 def read_progress(path, drop=WALL_CLOCK):
-    """progress.csv rows as dicts of floats, without the wall-clock columns."""
+    """progress.csv rows as dicts of floats, without the wall-clock columns; an empty cell (a column
+    that began in a later epoch, an epoch in which no training episode ended) is None."""
     with open(os.path.join(path, "progress.csv"), newline="") as f:
-        return [{k: float(v) for k, v in row.items() if k not in drop} for row in csv.DictReader(f)]
+        return [{k: None if v == "" else float(v) for k, v in row.items() if k not in drop}
+                for row in csv.DictReader(f)]
 
 
 def tensorboard_scalars(path):

@@ -102,10 +102,10 @@ def test_evaluation_statistics_by_hand():
     4 (1 + 0.5 + 0.25 + 0.125) = 7.5 and 2 (mean 12.25 / 3); Q(s0, a0) 3, 5.5, 2 (mean 3.5).
     q_error is the mean of the squared errors, (0.25^2 + 2^2 + 0^2) / 3 = 4.0625 / 3, not the
     square of the mean error; test_return_std is the std over the episodes, SpinningUp's
-    (divided by n): sqrt((4 + 64 + 36) / 3)."""
+    (divided by n): sqrt((4 + 64 + 36) / 3); the episodes last 3, 4 (the cut) and 1 steps."""
     args = argparse.Namespace(eval_episodes=3, gamma=0.5, max_ep_len=4)
     got = runlib.evaluate(StubAgent(), StubEnv(), args)
-    want = {"test_return": 8.0, "test_return_std": math.sqrt(104 / 3), "q_error": 4.0625 / 3, "q_s0a0": 3.5,
+    want = {"test_return": 8.0, "test_return_std": math.sqrt(104 / 3), "test_ep_len": (3 + 4 + 1) / 3, "q_error": 4.0625 / 3, "q_s0a0": 3.5,
             "mc_return": 12.25 / 3}
     assert got.keys() == want.keys()
     for k, v in want.items():

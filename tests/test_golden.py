@@ -32,6 +32,8 @@ GOLDEN_ARGS = ["--env", "walker-stand", "--seed", "3", "--total-steps", "3000", 
 # Columns added to progress.csv after the first golden files (ALGO.csv) were recorded (statistics
 # only: they change no other number, which is what the comparison below checks).
 ADDED_SINCE = {"sac": {"log_pi"}, "sarc": {"log_pi"}, "td3": set(), "ddpg": set()}
+# ... and after every golden file was recorded: the episode lengths and training returns.
+ADDED_SINCE_ALL = {"test_ep_len", "ep_return", "ep_len"}
 
 
 def progress_without_clock(path, fields=None):
@@ -67,6 +69,6 @@ def test_script_reproduces_its_golden_progress(algo, tmp_path):
     golden_fields = expected.splitlines()[0].split(",")
     got, have = progress_without_clock(path, golden_fields)
     first = os.path.basename(golden) == f"{algo}.csv"  # the columns added since apply to it alone
-    assert set(have) - set(golden_fields) == (ADDED_SINCE[algo] if first else set())
+    assert set(have) - set(golden_fields) == (ADDED_SINCE[algo] if first else set()) | ADDED_SINCE_ALL
     assert got.count("\n") == 4  # header and 3 epochs
     assert got == expected, f"{algo}.py no longer reproduces {golden}:\n--- golden\n{expected}--- now\n{got}"

@@ -23,8 +23,15 @@ def test_sac_trains_on_an_env_from_a_module_as_a_user_runs_it(tmp_path):
     assert [r["step"] for r in rows] == [200, 400]
     # one test episode of at most 50 steps of reward in [-BOUND, 0]
     assert all(-LIMIT * BOUND <= r["test_return"] <= 0 for r in rows)
-    lengths = [v for _, v in tensorboard_scalars(path)["charts/episodic_length"]]
+    tb = tensorboard_scalars(path)
+    lengths = [v for _, v in tb["charts/episodic_length"]]
     assert len(lengths) >= 400 // LIMIT - 1 and max(lengths) == LIMIT  # the registration's time limit ends them
+    # progress.csv's ep_return, ep_len: the means over the training episodes that ended in the epoch
+    for row, (lo, hi) in zip(rows, [(0, 200), (200, 400)]):
+        for col, tag in [("ep_len", "charts/episodic_length"), ("ep_return", "charts/episodic_return")]:
+            ended = [v for s, v in tb[tag] if lo < s <= hi]
+            assert row[col] == pytest.approx(sum(ended) / len(ended), rel=1e-5), (row["step"], col)
+        assert 1 <= row["test_ep_len"] <= LIMIT
 
 
 @pytest.mark.parametrize("module", [sarc, td3, ddpg], ids=lambda m: m.__name__)
