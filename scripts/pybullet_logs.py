@@ -12,9 +12,9 @@ epochs 1 and 2 of 4000 steps, whatever the algorithm: those epochs measure the t
 actions. --random-seeds runs our task the same way (envs.make_env seeded as sac.py seeds its
 training env, random actions from its seeded action space, an episode ending on termination,
 the time limit or 1000 steps, counted in the epoch it ends in, as theirs): the first two epochs
-of our runs of those seeds. Our progress.csv logs no episode length or training return (sac.py
-sends them to TensorBoard only): where a run under --runs has the columns ep_len, test_ep_len or
-ep_return, they are shown too.
+of our runs of those seeds. Our runs under --runs are shown beside theirs from their
+progress.csv's ep_len, test_ep_len and ep_return (runs made before progress.csv had these columns
+sent them to TensorBoard only, and are left out).
 
 Whether runs share a stream: in epochs 1 and 2 the training returns depend on the env's
 randomness (start states, targets) and the random actions only, so runs that share one stream
@@ -129,9 +129,8 @@ def early_tables(theirs, ours, random, epochs, seeds):
     missing = [c for c in ("ep_len", "test_ep_len") if not have[c]]
     notes = []
     if missing:
-        notes.append(f"Ours: {'no runs yet' if not ours else 'our progress.csv has no column ' + ', '.join(missing)} "
-                     "(sac.py logs each training episode's length and return to TensorBoard only, and the test "
-                     "episodes' lengths nowhere); the next table has ours for epochs 1 and 2.")
+        notes.append(f"Ours: {'no runs yet' if not ours else 'our progress.csv has no column ' + ', '.join(missing)}"
+                     "; the next table has our task under random actions for epochs 1 and 2.")
     lengths = out.table(f"Episode lengths of the first {epochs} epochs (4000 steps each): ep_len, the mean length of "
                         "the epoch's training episodes; test_ep_len, of its 10 deterministic test episodes; mean ± "
                         "std over seeds (n). Epochs 1 and 2 are uniform random actions",

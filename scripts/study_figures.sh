@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# study_figures.sh: regenerate docs/results/, docs/reproduction/ and docs/autotune6/ (the figures
-# and tables of docs/results.md, docs/reproduction.md and docs/autotune6.md) from the runs kept in
-# results/ and the authors' curves and actors in results/reference/. Each line is one of the
-# commands the page of its output shows under its figure or table.
+# study_figures.sh: regenerate docs/results/, docs/reproduction/, docs/autotune6/ and docs/pybullet/
+# (the figures and tables of docs/results.md, docs/reproduction.md, docs/autotune6.md and
+# docs/pybullet.md) from the runs kept in results/ and the authors' curves and actors in
+# results/reference/. Each line is one of the commands the page of its output shows under its
+# figure or table.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REF=results/reference/authors_curves.csv
@@ -90,6 +91,8 @@ if [[ -d $T ]]; then
   if [[ -d $E23 && -d $E ]]; then
     python scripts/table.py $E23 $E $T --algos sarc sarc_envseed1 sarc_envseed2 sarc_envseed3 --envs 'reacher-hard*' \
         --step 40000 100000 --reference $REF --against sarc --out $RP/envseed23_reacherhard.md
+    python scripts/table.py $E23 $E --algos sarc_envseed1 sarc_envseed2 sarc_envseed3 --envs 'reacher-hard*' --step 100000 \
+        --stats --compare sarc_envseed2 sarc_envseed1 --bootstrap 2000 --out $RP/envseed23_streams.md
   fi
   # the mean-Q cell that differs, sac walker-walk: sac and sarc's first epochs on every task, and
   # sac on walker-walk with the authors' one env stream (--env-seed 1, 20k steps)
@@ -128,16 +131,26 @@ fi
 python scripts/authors_actors.py --jobs 2 --out $RP/actors.md --per-actor $RP/actors_each.md
 # docs/pybullet.md: Appendix A at 100k steps (sac and sarc on the five PyBullet tasks), against the authors' runs
 PB=docs/pybullet
+PBR=results/pybullet_100k
 mkdir -p "$PB"
+if [[ -d $PBR ]]; then
+  # the figure: our sac and sarc on the five tasks, the authors' dashed; test return and mean Q
+  python scripts/plot.py $PBR --algos sac sarc --reference $REF --max-step 100000 --cols 3 --out $PB/pybullet_100k.png
+  python scripts/plot.py $PBR --algos sac sarc --metric qf_values --reference $REF --max-step 100000 --cols 3 \
+      --out $PB/pybullet_100k_mean_q.png
+  # the boards: every cell against the authors' runs, Holm over the board
+  python scripts/board.py $PBR --algos sac sarc --reference $REF --step 40000 100000 --out $PB/board_return.md \
+      --plot $PB/board_return.png
+  python scripts/board.py $PBR --algos sac sarc --metric qf_values --reference $REF --step 40000 100000 \
+      --no-ranking --out $PB/board_mean_q.md
+fi
 # their final PyBullet actors in our tasks, beside the return they logged
 python scripts/authors_actors.py --suite pybullet --jobs 2 --out $PB/actors.md --per-actor $PB/actors_each.md
 # what their logs show: episode lengths of the first epochs, the time limit, one env stream or one per run
 python scripts/pybullet_logs.py --runs results/pybullet_100k --random-seeds 0 1 2 3 4 --early $PB/early_epochs.md \
     --streams $PB/streams.md
 # where SARC helps: SARC - SAC at 100k on the eleven tasks (six DMC on the old inertia, five PyBullet), ours and theirs
-GAIN_RUNS="results/table1_100k results/fingerspin_legacy"
-if [[ -d results/pybullet_100k ]]; then GAIN_RUNS="$GAIN_RUNS results/pybullet_100k"; fi
-python scripts/sarc_gain.py $GAIN_RUNS --reference $REF --step 100000 --out $PB/sarc_gain.md --plot $PB/sarc_gain.png
+python scripts/sarc_gain.py $T $FL $PBR --reference $REF --step 100000 --out $PB/sarc_gain.md --plot $PB/sarc_gain.png
 # Put each table into its page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md), between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'
 import re

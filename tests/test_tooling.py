@@ -789,13 +789,14 @@ def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, 
     assert not any(d[1] and "SAC, authors" in d[1] for d in drawn)  # no SAC reference for walker-stand
 
 
-@pytest.mark.parametrize("page, folder, n_commands", [("results.md", "results", 21), ("reproduction.md", "reproduction", 17),
+@pytest.mark.parametrize("page, folder, n_commands", [("results.md", "results", 21), ("reproduction.md", "reproduction", 18),
                                                      ("autotune6.md", "autotune6", 6)])
 def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, folder, n_commands):
-    """Each page (docs/results.md, docs/reproduction.md, docs/autotune6.md) shows every command of
-    scripts/study_figures.sh that writes into its folder (docs/results/, ...; the tables' commands
-    without their --out and --per-actor), each table it fills in is written by one of them, and
-    each figure it shows is drawn by one of them and committed (board.py's --plot picture too)."""
+    """Each page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md) shows
+    every command of scripts/study_figures.sh that writes into its folder (docs/results/, ...; the
+    tables' commands without their output flags: --out, --per-actor, --plot, and pybullet_logs.py's
+    --early and --streams), each table it fills in is written by one of them, and each figure it
+    shows is drawn by one of them and committed (board.py's --plot picture too)."""
     script = (SCRIPTS / "study_figures.sh").read_text().replace("\\\n", " ")
     text = (ROOT / "docs" / page).read_text()
     flat = " ".join(text.split())
@@ -808,13 +809,14 @@ def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, 
         for k, v in sorted(variables.items(), key=lambda kv: -len(kv[0])):  # $EW before $E
             line = line.replace(f"${k}", v)
         words = shlex.split(line)
-        if "--out" not in words or not flag(words, "--out").startswith(f"docs/{folder}/"):
+        written = [flag(words, f) for f in ("--out", "--early", "--streams") if f in words]
+        if not any(w.startswith(f"docs/{folder}/") for w in written):
             continue
-        outs.add(flag(words, "--out"))
+        outs.update(written)
         for extra in ("--per-actor", "--plot"):  # a second file written beside the table
             if extra in words:
                 outs.add(flag(words, extra))
-        commands_.append(line if "plot.py" in line else re.sub(r" --(out|per-actor|plot) \S+", "", line))
+        commands_.append(line if "plot.py" in line else re.sub(r" --(out|per-actor|plot|early|streams) \S+", "", line))
     assert len(commands_) == n_commands  # each of its blocks was found
     missing = [c for c in commands_ if c not in flat]
     assert not missing, f"docs/{page} does not show: {missing}"
