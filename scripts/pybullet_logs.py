@@ -59,11 +59,13 @@ def at_epoch(runs, metric, epoch):
 
 
 def ms(values):
-    """mean ± std (n), or – without values."""
+    """mean ± std (n), the value and (1) for one, or – without values."""
     values = np.asarray(values, float)
     values = values[np.isfinite(values)]
     if not len(values):
         return "–"
+    if len(values) == 1:  # no std from one run
+        return f"{fmt_num(values[0])} (1)"
     m, s = rundirs.mean_std(values)
     return f"{fmt_num(m)} ± {fmt_num(s)} ({len(values)})"
 
@@ -196,7 +198,7 @@ def streams_table(every, ours):
                    else f"{max(n1, n2)} streams")
         mine = [r for r in ours if rundirs.reference_task(r.env) == task]
         known = mine and all(r.stream is not None for r in mine)
-        mine_text = f"{len({r.stream for r in mine})} streams in {len(mine)} runs" if known else "–"
+        mine_text = f"{len({r.stream for r in mine})} stream{'s' * (len({r.stream for r in mine}) != 1)} in {len(mine)} runs" if known else "–"
         rows.append([rundirs.env_label(task), str(len(rs)), str(n1), str(n2),
                      f"{fmt_num(e1.min())} to {fmt_num(e1.max())}", verdict, mine_text])
     return out.table(

@@ -236,6 +236,7 @@ def test_our_runs_episode_lengths_and_streams_beside_theirs(tmp_path, reference)
     row = next(x for x in lengths.splitlines() if x.startswith("| HopperBulletEnv-v0 | SAC | ours | ep_len |"))
     assert [c.strip() for c in row.strip("|").split("|")][4:] == ["13.5 ± 1.3 (4)", "15.5 ± 1.3 (4)"]
     assert "| HopperBulletEnv-v0 | SAC | ours | test_ep_len | 53.5 ± 1.3 (4) |" in lengths
+    assert pybullet_logs.ms([12.0]) == "12.0 (1)" and pybullet_logs.ms([]) == "–"  # no std from one run
     assert "no runs yet" not in lengths and "| HopperBulletEnv-v0 | SARC | ours |" not in lengths
     line = next(x for x in pybullet_logs.streams_table(reference, ours).splitlines()
                 if x.startswith("| HopperBulletEnv-v0 |"))
