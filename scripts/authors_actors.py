@@ -44,7 +44,7 @@ sys.path.insert(0, os.path.join(ROOT, "scripts"))
 import envs  # noqa: E402
 import runs as rundirs  # noqa: E402
 import stats  # noqa: E402
-from table import Markdown, emit, fmt_num, fmt_p  # noqa: E402
+from table import Cell, Markdown, emit, fmt_num, fmt_p, mean_std_text  # noqa: E402
 
 ACTORS = os.path.join(ROOT, "results", "reference", "authors_actors")
 PHYSICS = {"today": "", "legacy": envs.LEGACY_INERTIA}  # the env id's suffix of each physics
@@ -169,8 +169,7 @@ def by_cell(rows):
 
 
 def mean_pm_std(values):
-    m, s = rundirs.mean_std(values)
-    return f"{fmt_num(m)} ± {fmt_num(s)}"
+    return mean_std_text(Cell(np.asarray(values, float), np.zeros(len(values))))
 
 
 def tables(rows, means, episodes, env_seed):

@@ -34,7 +34,7 @@ sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 import runs as rundirs  # noqa: E402
 import stats  # noqa: E402
-from table import Markdown, emit, fmt_num, fmt_p  # noqa: E402
+from table import Cell, Markdown, cell_text, emit, fmt_num, fmt_p  # noqa: E402
 
 REFERENCE = os.path.join(ROOT, "results", "reference", "authors_curves.csv")
 RUNS = os.path.join(ROOT, "results", "pybullet_100k")
@@ -59,15 +59,10 @@ def at_epoch(runs, metric, epoch):
 
 
 def ms(values):
-    """mean ± std (n), the value and (1) for one, or – without values."""
+    """mean ± std (n) as the tables print a cell (one value: no std), or – without values."""
     values = np.asarray(values, float)
     values = values[np.isfinite(values)]
-    if not len(values):
-        return "–"
-    if len(values) == 1:  # no std from one run
-        return f"{fmt_num(values[0])} (1)"
-    m, s = rundirs.mean_std(values)
-    return f"{fmt_num(m)} ± {fmt_num(s)} ({len(values)})"
+    return cell_text(Cell(values, np.zeros(len(values)))) if len(values) else "–"
 
 
 def random_epochs(task, seed, epochs=RANDOM_EPOCHS, max_ep_len=MAX_EP_LEN):
