@@ -46,6 +46,9 @@ def parse_args(argv=None):
     a("--polyak", type=unit_float, default=0.995, help="fraction of the target kept at each update (SpinningUp)")
     a("--hidden-sizes", type=pos_int, nargs="+", default=[256, 256], help="actor and critic MLP (SpinningUp; Fig. 5: 400 300)")
     a("--max-ep-len", type=pos_int, default=1000, help="episode horizon (SpinningUp)")
+    a("--time-limit-done", action="store_true", help="store the end of an episode at the env's own time limit, "
+      "where that comes before --max-ep-len, as done (the authors' loop: old gym's done, e.g. ReacherBulletEnv-v0's "
+      "150 steps; off: bootstrapped through, as a truncation)")
     a("--lr", type=pos_float, default=1e-3, help="actor and critic Adam learning rate (SpinningUp)")
     a("--alpha", type=nonneg_float, default=0.2, help="entropy coefficient, fixed (SpinningUp; paper Fig. 3: 0.1, 0.4)")
     a("--autotune", action="store_true", help="learn alpha towards entropy -|A| (off: the paper keeps alpha fixed)")
@@ -298,8 +301,10 @@ def train(args):
             o2, r, terminated, truncated, _ = env.step(a)
             ep_ret, ep_len = ep_ret + r, ep_len + 1
             # Only a true termination is stored as done: time limits are bootstrapped through
-            # (SpinningUp also ignores a done at exactly max_ep_len).
-            rb.store(o, a, r, o2, float(terminated and ep_len < args.max_ep_len))
+            # (SpinningUp also ignores a done at exactly max_ep_len). --time-limit-done: the
+            # env's own earlier limit is done too, as old gym's done was in SpinningUp's loop.
+            done = terminated or (truncated and args.time_limit_done)
+            rb.store(o, a, r, o2, float(done and ep_len < args.max_ep_len))
             o = o2
             if terminated or truncated or ep_len == args.max_ep_len:
                 run.log_episode(t + 1, ep_ret, ep_len)

@@ -174,8 +174,8 @@ def early_tables(theirs, ours, random, epochs, seeds):
         f"pybullet-envs-gymnasium register the same), against max_ep_len {MAX_EP_LEN} (SpinningUp's and ours); the "
         "range over all epochs and runs of the authors' mean training and test episode lengths; how that last "
         "transition is stored in their replay buffer (old gym's done, kept unless ep_len == max_ep_len) and ours "
-        "(sac.py: done = terminated only); transitions per 4000-step epoch stored differently (every episode at "
-        "the limit)",
+        "(sac.py: done = terminated only, unless --time-limit-done); transitions per 4000-step epoch stored "
+        "differently (every episode at the limit)",
         ["Task", "time limit", "authors' ep_len", "authors' test_ep_len", "theirs at the limit", "ours at the limit",
          "per epoch"], end_rows)
     return lengths, random_table, ends

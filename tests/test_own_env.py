@@ -5,8 +5,10 @@ import os
 import subprocess
 
 import pytest
+import torch
 
 import ddpg
+import sac
 import sarc
 import td3
 from helpers import ROOT, TINY, read_progress, run_dir, run_script, tensorboard_scalars
@@ -58,3 +60,27 @@ def test_sweep_runs_an_env_from_a_module(tmp_path):
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0 and "1 runs: 1 done" in p.stdout, p.stdout + p.stderr
     assert [r["step"] for r in read_progress(run_dir(tmp_path, TINY_ENV, "sac"))] == [200]
+
+
+@pytest.mark.parametrize("module,flags,done_at_limit", [
+    (sarc, [], False),                                           # bootstrapped through the 50-step limit
+    (sarc, ["--time-limit-done"], True),                         # the authors' loop: old gym's done at 50
+    (sarc, ["--time-limit-done", "--max-ep-len", "50"], False),  # at max_ep_len itself SpinningUp ignores it
+    (sac, ["--time-limit-done"], True),
+    (td3, ["--time-limit-done"], True),
+    (ddpg, ["--time-limit-done"], True),
+], ids=["sarc-default", "sarc-flag", "sarc-flag-at-max-ep-len", "sac-flag", "td3-flag", "ddpg-flag"])
+def test_time_limit_done_stores_the_registrations_limit_as_done(tmp_path, module, flags, done_at_limit):
+    """Tiny-v0's 50-step limit ends episodes before --max-ep-len 100: stored as done only with
+    --time-limit-done. The replay buffer's d column against the episode lengths TensorBoard logged."""
+    module.main(["--logdir", str(tmp_path), "--env", TINY_ENV, *TINY, "--keep-checkpoint", *flags])
+    path = run_dir(tmp_path, TINY_ENV, module.__name__)
+    d = torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)["buffer"]["data"][:, -1]
+    lengths = [int(v) for _, v in tensorboard_scalars(path)["charts/episodic_length"]]
+    assert LIMIT in lengths and len(lengths) >= 400 // LIMIT
+    expected = torch.zeros_like(d)
+    end = -1
+    for n in lengths:  # the last transition of each episode: done if it terminated, or at the limit with the flag
+        end += n
+        expected[end] = float(n < LIMIT or done_at_limit)
+    assert torch.equal(d, expected)
