@@ -23,6 +23,7 @@ import argparse
 import json
 import os
 import sys
+import textwrap
 
 import numpy as np
 
@@ -223,8 +224,12 @@ def forest(groups, ref, metric, step, differ, n_tests, path):
         ax.tick_params(labelsize=8)
     for ax in list(axes.flat)[len(panels):]:
         ax.axis("off")
-    fig.suptitle(f"{metric} at {step_label(step)}: ours - authors', mean with 95% Welch interval; filled and * = "
-                 f"differs after Holm over the board's {n_tests} tests", fontsize=9)
+    title = (f"{metric} at {step_label(step)}: ours - authors', mean with 95% Welch interval; filled and * = "
+             f"differs after Holm over the board's {n_tests} tests")
+    # wrapped to the figure's width (about 15 characters an inch at 9 pt): a one-task board is narrower than its title
+    title = textwrap.fill(title, int(15 * fig.get_figwidth()))
+    fig.set_figheight(fig.get_figheight() + 0.15 * title.count("\n"))
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     base = os.path.splitext(path)[0]
     fig.savefig(base + ".png", dpi=130)

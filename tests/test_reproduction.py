@@ -187,7 +187,7 @@ def test_board_adjusts_every_p_of_the_board_by_holm_and_ranks_the_algorithms(tmp
         "Walker-Stand (legacy inertia)", "TD3 310.0 > SAC 60.3", "TD3 110.0 > SAC 60.0", "yes"]
 
 
-def test_welch_interval_is_scipys_and_the_board_picture_draws_it(tmp_path):
+def test_welch_interval_is_scipys_and_the_board_picture_draws_it(tmp_path, monkeypatch):
     """stats.welch_ci equals scipy's interval of Welch's test; board.py --plot draws, per cell at
     its step, ours - theirs with that interval, filled where the cell differs after Holm."""
     from scipy import stats as sps
@@ -205,6 +205,13 @@ def test_welch_interval_is_scipys_and_the_board_picture_draws_it(tmp_path):
             write_run(tmp_path / "main", "walker-stand-legacyinertia", exp, seed, returns)
     drawn, real = [], board.forest
     board.forest = lambda *a: drawn.extend(real(*a)) or drawn
+    from matplotlib.figure import Figure
+    titles, save = [], Figure.savefig
+
+    def saving(fig, *a, **k):  # where the title lies in the figure as it is saved
+        save(fig, *a, **k)
+        titles.append((fig.get_suptitle(), fig._suptitle.get_window_extent(fig.canvas.get_renderer()), fig.bbox))
+    monkeypatch.setattr(Figure, "savefig", saving)
     try:
         with contextlib.redirect_stdout(io.StringIO()):
             board.main([str(tmp_path / "main"), "--reference", str(ref), "--step", "4000", "8000",
@@ -212,6 +219,10 @@ def test_welch_interval_is_scipys_and_the_board_picture_draws_it(tmp_path):
     finally:
         board.forest = real
     assert (tmp_path / "pic.png").read_bytes()[:4] == b"\x89PNG" and (tmp_path / "pic.pdf").is_file()
+    # one task: a figure narrower than the title's one line, so the title is wrapped to lie within it
+    text, box, page = titles[0]
+    assert "Holm over the board's 3 tests" in text.replace("\n", " ") and "\n" in text
+    assert page.x0 <= box.x0 and box.x1 <= page.x1 and box.y1 <= page.y1
     got = {e: (d, lo, hi, hit) for _, e, d, lo, hi, hit in drawn}
     # td3 at 8000 by hand: difference 200; both variances 100, so se = sqrt(200/3) and Welch's df = 4
     half = sps.t.ppf(0.975, 4) * np.sqrt(200 / 3)
