@@ -204,20 +204,18 @@ def test_welch_interval_is_scipys_and_the_board_picture_draws_it(tmp_path, monke
         for seed, returns in enumerate(seeds):
             write_run(tmp_path / "main", "walker-stand-legacyinertia", exp, seed, returns)
     drawn, real = [], board.forest
-    board.forest = lambda *a: drawn.extend(real(*a)) or drawn
+    monkeypatch.setattr(board, "forest", lambda *a: drawn.extend(real(*a)) or drawn)
     from matplotlib.figure import Figure
     titles, save = [], Figure.savefig
 
-    def saving(fig, *a, **k):  # where the title lies in the figure as it is saved
+    def saving(fig, *a, **k):  # where the title (the figure's one text) lies in the figure as it is saved
         save(fig, *a, **k)
-        titles.append((fig.get_suptitle(), fig._suptitle.get_window_extent(fig.canvas.get_renderer()), fig.bbox))
+        (title,) = fig.texts
+        titles.append((title.get_text(), title.get_window_extent(fig.canvas.get_renderer()), fig.bbox))
     monkeypatch.setattr(Figure, "savefig", saving)
-    try:
-        with contextlib.redirect_stdout(io.StringIO()):
-            board.main([str(tmp_path / "main"), "--reference", str(ref), "--step", "4000", "8000",
-                        "--out", str(tmp_path / "b.md"), "--plot", str(tmp_path / "pic.png")])
-    finally:
-        board.forest = real
+    with contextlib.redirect_stdout(io.StringIO()):
+        board.main([str(tmp_path / "main"), "--reference", str(ref), "--step", "4000", "8000",
+                    "--out", str(tmp_path / "b.md"), "--plot", str(tmp_path / "pic.png")])
     assert (tmp_path / "pic.png").read_bytes()[:4] == b"\x89PNG" and (tmp_path / "pic.pdf").is_file()
     # one task: a figure narrower than the title's one line, so the title is wrapped to lie within it
     text, box, page = titles[0]
