@@ -94,12 +94,27 @@ def gain_text(g, r_star):
     return [f"{fmt_num(d)} {interval} ({n_sarc}, {n_sac})", fmt_num(d / r_star, 3), fmt_p(p)]
 
 
+def spread_labels(fig, labels):
+    """Tasks of nearly equal m and gain would print their names over each other: left to right,
+    move each name down a line at a time until its box overlaps no name placed before it."""
+    renderer = fig.canvas.get_renderer()
+    placed = []
+    for label in sorted(labels, key=lambda t: (t.xy[0], -t.xy[1])):
+        box = label.get_window_extent(renderer)
+        while any(box.overlaps(b) for b in placed):
+            dx, dy = label.xyann
+            label.xyann = (dx, dy - box.height * 72 / fig.dpi - 1)  # offsets are in points
+            box = label.get_window_extent(renderer)
+        placed.append(box)
+
+
 def draw(rows, step, rho, path):
     """m (log scale) against the normalised gain with its interval, ours filled, theirs open."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    labels = []
     for side, label, style in ((7, "authors'", dict(mfc="white", color="#555555", marker="s")),
                                (6, "ours", dict(color="#d62728", marker="o"))):
         pts = [(r[5], r[side], r[4], r[0]) for r in rows if r[side] is not None]
@@ -108,9 +123,8 @@ def draw(rows, step, rho, path):
             err = [[y - lo / r_star], [hi / r_star - y]] if np.isfinite(lo) else None
             ax.errorbar(m, y, yerr=err, ls="none", capsize=3, ms=6, label=label if i == 0 else None, **style)
             if side == 7:
-                ax.annotate(rundirs.env_label(rundirs.reference_task(env)).replace("BulletEnv-v0", " (Bullet)"),
-                            (m, y), xytext=(4, 3),
-                            textcoords="offset points", fontsize=7)
+                labels.append(ax.annotate(rundirs.env_label(rundirs.reference_task(env)).replace("BulletEnv-v0", " (Bullet)"),
+                                          (m, y), xytext=(4, 3), textcoords="offset points", fontsize=7))
     ax.axhline(0, color="#888888", lw=0.8)
     ax.set_xscale("log")
     ax.set_xlabel("entropy bonus beside the reward: alpha * dim(A) * T / R*")
@@ -119,6 +133,7 @@ def draw(rows, step, rho, path):
                            for name, (r, p, n) in rho.items()), fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
+    spread_labels(fig, labels)
     base = os.path.splitext(path)[0]
     fig.savefig(base + ".png", dpi=130)
     fig.savefig(base + ".pdf")

@@ -326,3 +326,32 @@ def test_env_seed_gives_runs_of_different_seeds_the_authors_one_env_stream(tmp_p
         first[seed] = tensorboard_scalars(path)["charts/episodic_return"][0]
         assert json.loads((Path(path) / "config.json").read_text())["args"]["env_seed"] == (1 if env_seed else None)
     assert first[0] == first[5] != first[6]
+
+
+def test_sarc_gain_picture_prints_no_task_name_over_another(tmp_path, monkeypatch):
+    """Two tasks at the same m with the same gain: their names start at one point, and the picture
+    moves the second below the first, as saved."""
+    from matplotlib.figure import Figure
+    same = {"sac": [[0, 100], [0, 200], [0, 300]], "sarc": [[0, 500], [0, 600], [0, 1000]]}
+    curves = {(t, a): c for t in ("walker-stand", "walker-walk") for a, c in same.items()}
+    curves.update({("cheetah-run", "sac"): [[0, 300], [0, 400], [0, 500]], ("cheetah-run", "sarc"): [[0, 10], [0, 20], [0, 30]]})
+    ref = write_reference(tmp_path / "ref.csv", curves)
+    write_run(tmp_path / "runs", "walker-stand-legacyinertia", "sac", 0, [0, 100])
+    monkeypatch.setattr(sarc_gain, "action_dims", lambda tasks: {t: (2 if t == "cheetah-run" else 6, 1000) for t in tasks})
+    boxes, save = [], Figure.savefig
+
+    def saving(fig, path, *a, **k):
+        save(fig, path, *a, **k)
+        renderer = fig.canvas.get_renderer()
+        boxes.append({t.get_text(): t.get_window_extent(renderer) for t in fig.axes[0].texts})
+    monkeypatch.setattr(Figure, "savefig", saving)
+    with contextlib.redirect_stdout(io.StringIO()):
+        sarc_gain.main([str(tmp_path / "runs"), "--reference", str(ref), "--step", "8000", "--out",
+                        str(tmp_path / "gain.md"), "--plot", str(tmp_path / "gain.png")])
+    assert len(boxes) == 2  # png and pdf
+    for named in boxes:
+        assert sorted(named) == ["Cheetah-Run", "Walker-Stand", "Walker-Walk"]
+        names = list(named.values())
+        assert not any(a.overlaps(b) for i, a in enumerate(names) for b in names[i + 1:])
+        walkers = named["Walker-Stand"], named["Walker-Walk"]
+        assert walkers[0].x0 == walkers[1].x0 and walkers[0].y0 != walkers[1].y0  # moved down, not aside
