@@ -231,10 +231,8 @@ def forest(groups, ref, metric, step, differ, n_tests, path):
     fig.set_figheight(fig.get_figheight() + 0.15 * title.count("\n"))
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    base = os.path.splitext(path)[0]
-    fig.savefig(base + ".png", dpi=130)
-    fig.savefig(base + ".pdf")
-    plt.close(fig)
+    import plot
+    plot.save(fig, os.path.splitext(path)[0], dpi=130)
     return drawn
 
 

@@ -115,9 +115,15 @@ def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=Non
     if title:
         fig.suptitle(title)
     fig.tight_layout()
+    return save(fig, out_base, dpi=150)
+
+
+def save(fig, out_base, dpi):
+    """Write the figure as out_base.png (at dpi) and out_base.pdf, close it; return the two paths.
+    The scripts that draw (plot.py, board.py, sarc_gain.py) all save through this."""
     paths = [out_base + ".png", out_base + ".pdf"]
     os.makedirs(os.path.dirname(os.path.abspath(out_base)), exist_ok=True)
-    fig.savefig(paths[0], dpi=150)
+    fig.savefig(paths[0], dpi=dpi)
     fig.savefig(paths[1])
     plt.close(fig)
     return paths

@@ -134,10 +134,8 @@ def draw(rows, step, rho, path):
     ax.legend(fontsize=8)
     fig.tight_layout()
     spread_labels(fig, labels)
-    base = os.path.splitext(path)[0]
-    fig.savefig(base + ".png", dpi=130)
-    fig.savefig(base + ".pdf")
-    plt.close(fig)
+    import plot
+    plot.save(fig, os.path.splitext(path)[0], dpi=130)
 
 
 def main(argv=None):
