@@ -187,6 +187,17 @@ def test_board_adjusts_every_p_of_the_board_by_holm_and_ranks_the_algorithms(tmp
         "Walker-Stand (legacy inertia)", "TD3 310.0 > SAC 60.3", "TD3 110.0 > SAC 60.0", "yes"]
 
 
+def after_each_save(monkeypatch, look):
+    """Call look(fig, renderer) after each Figure.savefig, to read what was drawn as it was saved."""
+    from matplotlib.figure import Figure
+    save = Figure.savefig
+
+    def saving(fig, *a, **k):
+        save(fig, *a, **k)
+        look(fig, fig.canvas.get_renderer())
+    monkeypatch.setattr(Figure, "savefig", saving)
+
+
 def test_welch_interval_is_scipys_and_the_board_picture_draws_it(tmp_path, monkeypatch):
     """stats.welch_ci equals scipy's interval of Welch's test; board.py --plot draws, per cell at
     its step, ours - theirs with that interval, filled where the cell differs after Holm."""
@@ -205,14 +216,12 @@ def test_welch_interval_is_scipys_and_the_board_picture_draws_it(tmp_path, monke
             write_run(tmp_path / "main", "walker-stand-legacyinertia", exp, seed, returns)
     drawn, real = [], board.forest
     monkeypatch.setattr(board, "forest", lambda *a: drawn.extend(real(*a)) or drawn)
-    from matplotlib.figure import Figure
-    titles, save = [], Figure.savefig
+    titles = []
 
-    def saving(fig, *a, **k):  # where the title (the figure's one text) lies in the figure as it is saved
-        save(fig, *a, **k)
+    def title_box(fig, renderer):  # where the title (the figure's one text) lies in the figure as it is saved
         (title,) = fig.texts
-        titles.append((title.get_text(), title.get_window_extent(fig.canvas.get_renderer()), fig.bbox))
-    monkeypatch.setattr(Figure, "savefig", saving)
+        titles.append((title.get_text(), title.get_window_extent(renderer), fig.bbox))
+    after_each_save(monkeypatch, title_box)
     with contextlib.redirect_stdout(io.StringIO()):
         board.main([str(tmp_path / "main"), "--reference", str(ref), "--step", "4000", "8000",
                     "--out", str(tmp_path / "b.md"), "--plot", str(tmp_path / "pic.png")])
@@ -331,20 +340,15 @@ def test_env_seed_gives_runs_of_different_seeds_the_authors_one_env_stream(tmp_p
 def test_sarc_gain_picture_prints_no_task_name_over_another(tmp_path, monkeypatch):
     """Two tasks at the same m with the same gain: their names start at one point, and the picture
     moves the second below the first, as saved."""
-    from matplotlib.figure import Figure
     same = {"sac": [[0, 100], [0, 200], [0, 300]], "sarc": [[0, 500], [0, 600], [0, 1000]]}
     curves = {(t, a): c for t in ("walker-stand", "walker-walk") for a, c in same.items()}
     curves.update({("cheetah-run", "sac"): [[0, 300], [0, 400], [0, 500]], ("cheetah-run", "sarc"): [[0, 10], [0, 20], [0, 30]]})
     ref = write_reference(tmp_path / "ref.csv", curves)
     write_run(tmp_path / "runs", "walker-stand-legacyinertia", "sac", 0, [0, 100])
     monkeypatch.setattr(sarc_gain, "action_dims", lambda tasks: {t: (2 if t == "cheetah-run" else 6, 1000) for t in tasks})
-    boxes, save = [], Figure.savefig
-
-    def saving(fig, path, *a, **k):
-        save(fig, path, *a, **k)
-        renderer = fig.canvas.get_renderer()
-        boxes.append({t.get_text(): t.get_window_extent(renderer) for t in fig.axes[0].texts})
-    monkeypatch.setattr(Figure, "savefig", saving)
+    boxes = []
+    after_each_save(monkeypatch, lambda fig, renderer: boxes.append(
+        {t.get_text(): t.get_window_extent(renderer) for t in fig.axes[0].texts}))
     with contextlib.redirect_stdout(io.StringIO()):
         sarc_gain.main([str(tmp_path / "runs"), "--reference", str(ref), "--step", "8000", "--out",
                         str(tmp_path / "gain.md"), "--plot", str(tmp_path / "gain.png")])
