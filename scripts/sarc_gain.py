@@ -127,6 +127,14 @@ def draw(rows, step, rho, path):
                                           (m, y), xytext=(4, 3), textcoords="offset points", fontsize=7))
     ax.axhline(0, color="#888888", lw=0.8)
     ax.set_xscale("log")
+    from matplotlib.ticker import LogFormatterSciNotation
+
+    class Plain(LogFormatterSciNotation):
+        """matplotlib's choice of which log ticks to label, printed as 0.3 rather than 3 x 10^-1."""
+        def __call__(self, x, pos=None):
+            return f"{x:g}" if super().__call__(x, pos) else ""
+    ax.xaxis.set_major_formatter(Plain())
+    ax.xaxis.set_minor_formatter(Plain(labelOnlyBase=False))
     ax.set_xlabel("entropy bonus beside the reward: alpha * dim(A) * T / R*")
     ax.set_ylabel(f"(SARC - SAC) / R* at {step:,} steps")
     ax.set_title("; ".join(f"{name}: Spearman rho {fmt_num(r, 2)} (p {fmt_p(p)}, {n} tasks)"

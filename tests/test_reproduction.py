@@ -3,6 +3,7 @@ tasks (scripts/authors_actors.py) and the scoreboard against their curves (scrip
 import contextlib
 import io
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -346,9 +347,12 @@ def test_sarc_gain_picture_prints_no_task_name_over_another(tmp_path, monkeypatc
     ref = write_reference(tmp_path / "ref.csv", curves)
     write_run(tmp_path / "runs", "walker-stand-legacyinertia", "sac", 0, [0, 100])
     monkeypatch.setattr(sarc_gain, "action_dims", lambda tasks: {t: (2 if t == "cheetah-run" else 6, 1000) for t in tasks})
-    boxes = []
-    after_each_save(monkeypatch, lambda fig, renderer: boxes.append(
-        {t.get_text(): t.get_window_extent(renderer) for t in fig.axes[0].texts}))
+    boxes, ticks = [], []
+
+    def look(fig, renderer):
+        boxes.append({t.get_text(): t.get_window_extent(renderer) for t in fig.axes[0].texts})
+        ticks.append([t.get_text() for t in fig.axes[0].get_xticklabels(which="both") if t.get_text()])
+    after_each_save(monkeypatch, look)
     with contextlib.redirect_stdout(io.StringIO()):
         sarc_gain.main([str(tmp_path / "runs"), "--reference", str(ref), "--step", "8000", "--out",
                         str(tmp_path / "gain.md"), "--plot", str(tmp_path / "gain.png")])
@@ -359,3 +363,6 @@ def test_sarc_gain_picture_prints_no_task_name_over_another(tmp_path, monkeypatc
         assert not any(a.overlaps(b) for i, a in enumerate(names) for b in names[i + 1:])
         walkers = named["Walker-Stand"], named["Walker-Walk"]
         assert walkers[0].x0 == walkers[1].x0 and walkers[0].y0 != walkers[1].y0  # moved down, not aside
+    # m's log axis labels its ticks as plain numbers (0.8, 1), not as mathtext powers of ten
+    for labels in ticks:
+        assert "1" in labels and all(re.fullmatch(r"\d+(\.\d+)?", t) for t in labels), labels
