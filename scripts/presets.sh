@@ -8,7 +8,7 @@
 # the preset's flags (preset_flags: PAPER_FLAGS, 2M steps as in the paper, for the paper's
 # experiments). The paper's presets reuse the plain exp names (sarc, sac, ...) for runs that are
 # identical to table1's, so those run directories are shared: after table1, `--preset delayed`
-# only has delayed SAC left to run. Our own studies (table1_100k, pybullet_100k, autotune6, envseed1[_reacherhard], envseed23_reacherhard, mechanism,
+# only has delayed SAC left to run. Our own studies (table1_100k, pybullet_100k, autotune6, envseed1[_reacherhard], envseed23_reacherhard, reacher_tld, mechanism,
 # autotune, fingerspin[_legacy], kappa) run fewer steps, so their runs live in LOGDIR/PRESET/
 # (preset_subdir): a 100k-step walker-stand__sac__s0 must never pass for table1's 2M-step one.
 
@@ -18,8 +18,8 @@ DMC_TASKS="walker-stand walker-walk finger-spin cheetah-run reacher-easy reacher
 LEGACY_DMC_TASKS=$(for t in $DMC_TASKS; do printf '%s ' "$t-legacyinertia"; done); LEGACY_DMC_TASKS=${LEGACY_DMC_TASKS% }
 BULLET_TASKS="AntBulletEnv-v0 HalfCheetahBulletEnv-v0 HopperBulletEnv-v0 ReacherBulletEnv-v0 Walker2DBulletEnv-v0"
 PAPER_FLAGS="--total-steps 2000000"
-PRESETS="table1 pybullet delayed alpha qerror net400300 table1_100k pybullet_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard mechanism autotune fingerspin fingerspin_legacy kappa"
-STUDY_PRESETS="table1_100k pybullet_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard mechanism autotune fingerspin fingerspin_legacy kappa"  # ours, beyond the paper (docs/design.md section 6)
+PRESETS="table1 pybullet delayed alpha qerror net400300 table1_100k pybullet_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard reacher_tld mechanism autotune fingerspin fingerspin_legacy kappa"
+STUDY_PRESETS="table1_100k pybullet_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard reacher_tld mechanism autotune fingerspin fingerspin_legacy kappa"  # ours, beyond the paper (docs/design.md section 6)
 
 # preset_describe NAME: one line for --help and --list-presets.
 preset_describe() {
@@ -36,6 +36,7 @@ preset_describe() {
     envseed1)  echo "100k steps: td3 and ddpg with --env-seed 1 (one env stream for all runs, as the authors' dmc2gym) on walker-walk, reacher-easy, the authors' physics: 20 runs" ;;
     envseed1_reacherhard) echo "100k steps: sac and sarc with --env-seed 1 (the authors' one env stream) on reacher-hard, the authors' physics: 10 runs" ;;
     envseed23_reacherhard) echo "100k steps: sarc with --env-seed 2 and 3 (two more shared env streams) on reacher-hard, the authors' physics: 10 runs" ;;
+    reacher_tld) echo "100k steps: sac and sarc with --time-limit-done (the authors' terminal 150-step time limit) on ReacherBulletEnv-v0: 10 runs" ;;
     mechanism) echo "100k steps: sac, sarc, sarc_kink0 (the L1 alone), sac_push2 (the push alone) on walker-stand, cheetah-run: 40 runs" ;;
     autotune)  echo "100k steps: sac and sarc with --autotune on walker-stand, cheetah-run: 20 runs" ;;
     fingerspin) echo "200k steps: sac and sarc on finger-spin: 10 runs" ;;
@@ -56,6 +57,7 @@ preset_envs() {
     autotune6) echo "$LEGACY_DMC_TASKS" ;;
     envseed1)  echo "walker-walk-legacyinertia reacher-easy-legacyinertia" ;;
     envseed1_reacherhard|envseed23_reacherhard) echo "reacher-hard-legacyinertia" ;;
+    reacher_tld) echo "ReacherBulletEnv-v0" ;;
     mechanism|autotune) echo "walker-stand cheetah-run" ;;
     fingerspin) echo "finger-spin" ;;
     fingerspin_legacy) echo "finger-spin-legacyinertia" ;;
@@ -79,6 +81,7 @@ preset_variants() {
     envseed1)        printf '%s\n' "td3 td3_envseed1 --env-seed 1" "ddpg ddpg_envseed1 --env-seed 1" ;;
     envseed1_reacherhard) printf '%s\n' "sac sac_envseed1 --env-seed 1" "sarc sarc_envseed1 --env-seed 1" ;;
     envseed23_reacherhard) printf '%s\n' "sarc sarc_envseed2 --env-seed 2" "sarc sarc_envseed3 --env-seed 3" ;;
+    reacher_tld)     printf '%s\n' "sac sac_tld --time-limit-done" "sarc sarc_tld --time-limit-done" ;;
     fingerspin|fingerspin_legacy) printf '%s\n' "sac sac" "sarc sarc" ;;
     kappa)           printf '%s\n' "sarc sarc_kappa1 --kappa 1" "sarc sarc_kappa4 --kappa 4" ;;
     *) return 1 ;;
@@ -90,7 +93,7 @@ preset_flags() {
   case $1 in
     mechanism|autotune|kappa) echo "--total-steps 100000" ;;
     # checkpoints every 5 epochs: a run cut off when a session ends loses at most 20k steps
-    table1_100k|pybullet_100k|autotune6|envseed1|envseed1_reacherhard|envseed23_reacherhard) echo "--total-steps 100000 --checkpoint-every 20000" ;;
+    table1_100k|pybullet_100k|autotune6|envseed1|envseed1_reacherhard|envseed23_reacherhard|reacher_tld) echo "--total-steps 100000 --checkpoint-every 20000" ;;
     fingerspin|fingerspin_legacy) echo "--total-steps 200000" ;;
     *) echo "$PAPER_FLAGS" ;;
   esac

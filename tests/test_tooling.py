@@ -148,6 +148,8 @@ STUDIES = {
                                                    for a in ("sac", "sarc")}),
     "envseed23_reacherhard": ([OLD[5]], "100000", {f"sarc_envseed{e}": ("sarc", ["--env-seed", e, "--checkpoint-every", "20000"])
                                                     for e in ("2", "3")}),
+    "reacher_tld": (["ReacherBulletEnv-v0"], "100000", {f"{a}_tld": (a, ["--time-limit-done", "--checkpoint-every", "20000"])
+                                                        for a in ("sac", "sarc")}),
     "autotune6": (OLD, "100000", {f"{a}_autotune": (a, ["--autotune", "--checkpoint-every", "20000"]) for a in ("sac", "sarc")}),
     "mechanism": (["walker-stand", "cheetah-run"], "100000",
                   {"sac": ("sac", []), "sarc": ("sarc", []), "sarc_kink0": ("sarc", ["--kink-grad", "0"]),
