@@ -143,6 +143,11 @@ if [[ -d $PBR ]]; then
       --plot $PB/board_return.png
   python scripts/board.py $PBR --algos sac sarc --metric qf_values --reference $REF --step 40000 100000 \
       --no-ranking --out $PB/board_mean_q.md
+  # the appendix: the policy's mean log pi (how far each critic pulls its policy toward determinism)
+  python scripts/plot.py $PBR --algos sac sarc --metric log_pi --reference $REF --max-step 100000 --cols 3 \
+      --out $PB/pybullet_100k_log_pi.png
+  python scripts/board.py $PBR --algos sac sarc --metric log_pi --reference $REF --step 40000 100000 --digits 2 \
+      --no-ranking --out $PB/board_log_pi.md
 fi
 # their final PyBullet actors in our tasks, beside the return they logged
 python scripts/authors_actors.py --suite pybullet --jobs 2 --out $PB/actors.md --per-actor $PB/actors_each.md
