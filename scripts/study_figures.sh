@@ -132,6 +132,7 @@ python scripts/authors_actors.py --jobs 2 --out $RP/actors.md --per-actor $RP/ac
 # docs/pybullet.md: Appendix A at 100k steps (sac and sarc on the five PyBullet tasks), against the authors' runs
 PB=docs/pybullet
 PBR=results/pybullet_100k
+RT=results/reacher_tld
 mkdir -p "$PB"
 if [[ -d $PBR ]]; then
   # the figure: our sac and sarc on the five tasks, the authors' dashed; test return and mean Q
@@ -148,6 +149,23 @@ if [[ -d $PBR ]]; then
       --out $PB/pybullet_100k_log_pi.png
   python scripts/board.py $PBR --algos sac sarc --metric log_pi --reference $REF --step 40000 100000 --digits 2 \
       --no-ranking --out $PB/board_log_pi.md
+fi
+# the cell that differs, Reacher's mean Q: sac and sarc with the authors' terminal 150-step time limit (--time-limit-done)
+if [[ -d $RT && -d $PBR ]]; then
+  python scripts/plot.py $RT $PBR --algos sac sac_tld sarc sarc_tld --envs 'Reacher*' --metric qf_values --reference $REF \
+      --max-step 100000 --out $PB/reacher_tld_mean_q.png
+  python scripts/table.py $RT $PBR --algos sac sac_tld --envs 'Reacher*' --metric qf_values --step 40000 100000 \
+      --reference $REF --against sac --stats --compare sac_tld sac --bootstrap 2000 --out $PB/reacher_tld_sac_mean_q.md
+  python scripts/table.py $RT $PBR --algos sac sac_tld --envs 'Reacher*' --step 40000 100000 --reference $REF \
+      --against sac --out $PB/reacher_tld_sac_return.md
+  python scripts/table.py $RT $PBR --algos sarc sarc_tld --envs 'Reacher*' --metric qf_values --step 40000 100000 \
+      --reference $REF --against sarc --stats --compare sarc_tld sarc --bootstrap 2000 --out $PB/reacher_tld_sarc_mean_q.md
+  python scripts/table.py $RT $PBR --algos sarc sarc_tld --envs 'Reacher*' --step 40000 100000 --reference $REF \
+      --against sarc --out $PB/reacher_tld_sarc_return.md
+  python scripts/table.py $RT $PBR --algos sac sac_tld --envs 'Reacher*' --metric log_pi --step 40000 100000 \
+      --reference $REF --against sac --digits 2 --out $PB/reacher_tld_sac_log_pi.md
+  python scripts/table.py $RT $PBR --algos sarc sarc_tld --envs 'Reacher*' --metric log_pi --step 40000 100000 \
+      --reference $REF --against sarc --digits 2 --out $PB/reacher_tld_sarc_log_pi.md
 fi
 # their final PyBullet actors in our tasks, beside the return they logged
 python scripts/authors_actors.py --suite pybullet --jobs 2 --out $PB/actors.md --per-actor $PB/actors_each.md
