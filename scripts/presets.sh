@@ -18,8 +18,8 @@ DMC_TASKS="walker-stand walker-walk finger-spin cheetah-run reacher-easy reacher
 LEGACY_DMC_TASKS=$(for t in $DMC_TASKS; do printf '%s ' "$t-legacyinertia"; done); LEGACY_DMC_TASKS=${LEGACY_DMC_TASKS% }
 BULLET_TASKS="AntBulletEnv-v0 HalfCheetahBulletEnv-v0 HopperBulletEnv-v0 ReacherBulletEnv-v0 Walker2DBulletEnv-v0"
 PAPER_FLAGS="--total-steps 2000000"
-PRESETS="table1 pybullet delayed alpha qerror net400300 table1_100k pybullet_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard reacher_tld mechanism autotune fingerspin fingerspin_legacy kappa"
-STUDY_PRESETS="table1_100k pybullet_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard reacher_tld mechanism autotune fingerspin fingerspin_legacy kappa"  # ours, beyond the paper (docs/design.md section 6)
+PRESETS="table1 pybullet delayed alpha qerror net400300 table1_100k pybullet_100k delayed_100k alpha_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard reacher_tld mechanism autotune fingerspin fingerspin_legacy kappa"
+STUDY_PRESETS="table1_100k pybullet_100k delayed_100k alpha_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard reacher_tld mechanism autotune fingerspin fingerspin_legacy kappa"  # ours, beyond the paper (docs/design.md section 6)
 
 # preset_describe NAME: one line for --help and --list-presets.
 preset_describe() {
@@ -32,6 +32,8 @@ preset_describe() {
     net400300) echo "SARC, SAC with hidden sizes 400 300 on the 6 DMC and 5 PyBullet tasks (Fig. 5, Appendix B): 110 runs" ;;
     table1_100k) echo "100k steps: Table 1 (SARC, SAC, TD3, DDPG on the 6 DMC tasks, 5 seeds) on the authors' physics: 120 runs" ;;
     pybullet_100k) echo "100k steps: Appendix A (SARC, SAC on the 5 PyBullet tasks, 5 seeds): 50 runs" ;;
+    delayed_100k) echo "100k steps: Fig. 2's delayed SAC (--policy-delay 2) on finger-spin, cheetah-run, walker-stand, the authors' physics (SAC and SARC: table1_100k's runs): 15 runs" ;;
+    alpha_100k) echo "100k steps: Fig. 3, SARC and SAC at alpha 0.1 and 0.4 on finger-spin, walker-stand, walker-walk, the authors' physics (alpha 0.2: table1_100k's runs): 60 runs" ;;
     autotune6) echo "100k steps: sac and sarc with --autotune on the 6 DMC tasks, the authors' physics (beside table1_100k's fixed alpha): 60 runs" ;;
     envseed1)  echo "100k steps: td3 and ddpg with --env-seed 1 (one env stream for all runs, as the authors' dmc2gym) on walker-walk, reacher-easy, the authors' physics: 20 runs" ;;
     envseed1_reacherhard) echo "100k steps: sac and sarc with --env-seed 1 (the authors' one env stream) on reacher-hard, the authors' physics: 10 runs" ;;
@@ -51,8 +53,8 @@ preset_envs() {
   case $1 in
     table1|table1_100k) echo "$LEGACY_DMC_TASKS" ;;
     pybullet|pybullet_100k) echo "$BULLET_TASKS" ;;
-    delayed|qerror) echo "finger-spin-legacyinertia cheetah-run-legacyinertia walker-stand-legacyinertia" ;;
-    alpha)     echo "finger-spin-legacyinertia walker-stand-legacyinertia walker-walk-legacyinertia" ;;
+    delayed|qerror|delayed_100k) echo "finger-spin-legacyinertia cheetah-run-legacyinertia walker-stand-legacyinertia" ;;
+    alpha|alpha_100k) echo "finger-spin-legacyinertia walker-stand-legacyinertia walker-walk-legacyinertia" ;;
     net400300) echo "$LEGACY_DMC_TASKS $BULLET_TASKS" ;;
     autotune6) echo "$LEGACY_DMC_TASKS" ;;
     envseed1)  echo "walker-walk-legacyinertia reacher-easy-legacyinertia" ;;
@@ -71,8 +73,9 @@ preset_variants() {
   case $1 in
     table1|table1_100k) printf '%s\n' "sarc sarc" "sac sac" "td3 td3" "ddpg ddpg" ;;
     pybullet|pybullet_100k|qerror) printf '%s\n' "sarc sarc" "sac sac" ;;
+    delayed_100k)    printf '%s\n' "sac sac_delayed --policy-delay 2" ;;
     delayed)         printf '%s\n' "sarc sarc" "sac sac" "sac sac_delayed --policy-delay 2" ;;
-    alpha)           printf '%s\n' "sarc sarc_alpha0.1 --alpha 0.1" "sarc sarc_alpha0.4 --alpha 0.4" \
+    alpha|alpha_100k) printf '%s\n' "sarc sarc_alpha0.1 --alpha 0.1" "sarc sarc_alpha0.4 --alpha 0.4" \
                                    "sac sac_alpha0.1 --alpha 0.1" "sac sac_alpha0.4 --alpha 0.4" ;;
     net400300)       printf '%s\n' "sarc sarc_400x300 --hidden-sizes 400 300" \
                                    "sac sac_400x300 --hidden-sizes 400 300" ;;
@@ -93,7 +96,7 @@ preset_flags() {
   case $1 in
     mechanism|autotune|kappa) echo "--total-steps 100000" ;;
     # checkpoints every 5 epochs: a run cut off when a session ends loses at most 20k steps
-    table1_100k|pybullet_100k|autotune6|envseed1|envseed1_reacherhard|envseed23_reacherhard|reacher_tld) echo "--total-steps 100000 --checkpoint-every 20000" ;;
+    table1_100k|pybullet_100k|delayed_100k|alpha_100k|autotune6|envseed1|envseed1_reacherhard|envseed23_reacherhard|reacher_tld) echo "--total-steps 100000 --checkpoint-every 20000" ;;
     fingerspin|fingerspin_legacy) echo "--total-steps 200000" ;;
     *) echo "$PAPER_FLAGS" ;;
   esac

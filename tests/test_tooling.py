@@ -148,6 +148,11 @@ STUDIES = {
                                                    for a in ("sac", "sarc")}),
     "envseed23_reacherhard": ([OLD[5]], "100000", {f"sarc_envseed{e}": ("sarc", ["--env-seed", e, "--checkpoint-every", "20000"])
                                                     for e in ("2", "3")}),
+    "delayed_100k": ([OLD[2], OLD[3], OLD[0]], "100000",
+                     {"sac_delayed": ("sac", ["--policy-delay", "2", "--checkpoint-every", "20000"])}),
+    "alpha_100k": ([OLD[2], OLD[0], OLD[1]], "100000",
+                   {f"{a}_alpha{v}": (a, ["--alpha", v, "--checkpoint-every", "20000"])
+                    for a in ("sarc", "sac") for v in ("0.1", "0.4")}),
     "reacher_tld": (["ReacherBulletEnv-v0"], "100000", {f"{a}_tld": (a, ["--time-limit-done", "--checkpoint-every", "20000"])
                                                         for a in ("sac", "sarc")}),
     "autotune6": (OLD, "100000", {f"{a}_autotune": (a, ["--autotune", "--checkpoint-every", "20000"]) for a in ("sac", "sarc")}),
