@@ -577,6 +577,32 @@ class Evaluator:
 # ---------------------------------------------------------------------------------------------
 # One run, as the training loops use it
 # ---------------------------------------------------------------------------------------------
+class EpisodeActions:
+    """The training env, keeping the actions of the episode in flight: a checkpoint replays them on
+    resume. The replay buffer cannot stand in for them once it holds fewer rows than the episode
+    has steps (a --buffer-size below --max-ep-len): their first ones are overwritten."""
+
+    def __init__(self, env):
+        self.env, self.actions = env, []
+
+    def __getattr__(self, name):  # everything else is the env's own (spaces, unwrapped, render, ...)
+        return getattr(self.env, name)
+
+    def reset(self, **kwargs):
+        self.actions = []
+        return self.env.reset(**kwargs)
+
+    def step(self, a):
+        self.actions.append(np.array(a, copy=True))
+        return self.env.step(a)
+
+    def episode_actions(self):
+        """The actions as one tensor (an empty numpy array would not pass safe_load), dtype kept."""
+        if not self.actions:
+            return torch.zeros((0, *self.env.action_space.shape))
+        return torch.from_numpy(np.stack(self.actions))
+
+
 class Run:
     """The bookkeeping of one training run, used by an algorithm's train() in this order:
 
@@ -627,7 +653,7 @@ class Run:
 
     def make_env(self):
         try:
-            return envs.make_env(self.args.env, env_seeds(self.args.seed, self.args.env_seed)[0])
+            return EpisodeActions(envs.make_env(self.args.env, env_seeds(self.args.seed, self.args.env_seed)[0]))
         except envs.UnknownEnvError as e:
             raise RunError(str(e))
 
@@ -668,7 +694,8 @@ class Run:
             # again (the simulators are deterministic); if that fails, start a new episode.
             envs.set_rng_state(env, self.ep_rng)
             o, _ = env.reset()
-            for a in rb.last_actions(ep_len):
+            # the episode's own actions; a checkpoint written before they were kept: the buffer's last rows
+            for a in state["ep_actions"].numpy() if "ep_actions" in state else rb.last_actions(ep_len):
                 o, *_ = env.step(a)
             if not np.array_equal(o, state["obs"]):
                 print(f"note: could not replay the episode in flight at step {t}; starting a new one", file=sys.stderr)
@@ -733,6 +760,7 @@ class Run:
         env = self.env
         save_checkpoint({
             "t": t, "ep_ret": ep_ret, "ep_len": ep_len, "ep_rng": self.ep_rng, "obs": o, "episodes": list(self.episodes),
+            "ep_actions": env.episode_actions(),
             "elapsed": self.elapsed + time.time() - self.t_start,
             "agent": agent.state_dict(), "buffer": rb.state_dict(), "logs": dict(agent.logs), "config": self.config,
             "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),

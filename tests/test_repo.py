@@ -23,6 +23,13 @@ URL_BEFORE = re.compile(r"[a-z]+://\S*$")
 DESTINATION_BEFORE = re.compile(r"(--[\w-]+[ =]|>\s*)$")
 
 
+def in_a_venv(path, root=ROOT):
+    """Whether path lies in a virtual environment kept inside the checkout (a folder holding
+    pyvenv.cfg, whatever its name): installed packages are not the repository's files."""
+    parts = path.split("/")[:-1]
+    return any(os.path.isfile(os.path.join(root, *parts[:i], "pyvenv.cfg")) for i in range(1, len(parts) + 1))
+
+
 def repo_files():
     """The repository's text files: tracked, and new ones git does not ignore (not yet committed)."""
     try:
@@ -30,7 +37,7 @@ def repo_files():
                              capture_output=True, text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError):
         pytest.skip("not a git checkout")
-    files = sorted({f for f in out.splitlines() if os.path.isfile(os.path.join(ROOT, f))})
+    files = sorted({f for f in out.splitlines() if os.path.isfile(os.path.join(ROOT, f)) and not in_a_venv(f)})
     return [f for f in files if f.endswith(TEXT_SUFFIXES) or "." not in os.path.basename(f)]
 
 
@@ -77,6 +84,18 @@ def named_documents(path, text):
         name = m.group(0).rstrip(".")
         found.append((name, [name, os.path.join(here, name)]))
     return found
+
+
+def test_a_virtual_environment_in_the_checkout_is_not_the_repositorys(tmp_path):
+    """.venv/ and venv/ are ignored by git, and a venv of any other name (pyvenv.cfg in it) is
+    left out of the files these tests read."""
+    ignored = subprocess.run(["git", "check-ignore", ".venv/lib/site.py", "venv/bin/activate", "env/x.md"],
+                             cwd=ROOT, capture_output=True, text=True).stdout.split()
+    assert ignored == [".venv/lib/site.py", "venv/bin/activate", "env/x.md"]
+    (tmp_path / "mine" / "lib").mkdir(parents=True)
+    (tmp_path / "mine" / "pyvenv.cfg").write_text("home = /usr/bin\n")
+    assert in_a_venv("mine/lib/METADATA.md", tmp_path) and in_a_venv("mine/x.md", tmp_path)
+    assert not in_a_venv("docs/design.md", tmp_path) and not in_a_venv("README.md", tmp_path)
 
 
 def test_every_document_a_file_names_exists():

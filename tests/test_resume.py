@@ -287,3 +287,37 @@ def test_finished_run_removes_its_checkpoints_and_says_so_on_resume(tmp_path):
     assert p.returncode == 2 and "cannot be extended" in p.stderr and "--keep-checkpoint" in p.stderr
     assert "Traceback" not in p.stderr
     assert before == {f: open(os.path.join(path, f), "rb").read() for f in before}
+
+
+# ---- a wrapped replay buffer: what every 2M-step run does after its first million steps -------
+# A buffer of 150 rows filled 800 times: it wraps five times. Pendulum's episodes are 200 steps,
+# so a checkpoint every 180 steps lands with 180 and 160 steps of its episode in flight, more than
+# the buffer holds: the episode cannot be replayed from the buffer alone.
+WRAP_ARGS = ["--env", "Pendulum-v1", "--total-steps", "800", "--steps-per-epoch", "200", "--start-steps", "100", "--hidden-sizes", "32", "32",
+             "--update-after", "100", "--update-every", "50", "--eval-episodes", "1", "--batch-size", "16",
+             "--buffer-size", "150", "--checkpoint-every", "180", "--no-eval-process"]
+
+
+def final_weights(path):
+    state = runlib.safe_load(os.path.join(path, "final_model.pt"))
+    return {f"{m}.{k}": v for m in ("actor", "qf") for k, v in state[m].items()}
+
+
+@pytest.mark.parametrize("script", ["sac.py", "sarc.py", "td3.py", "ddpg.py"])
+def test_wrapped_buffer_kill_9_then_resume_equals_uninterrupted(tmp_path, script):
+    algo = script[:-3]
+    run_script(script, tmp_path / "full", *WRAP_ARGS)
+    full = run_dir(tmp_path / "full", "Pendulum-v1", algo)
+    cut = run_dir(tmp_path / "cut", "Pendulum-v1", algo)
+    proc = subprocess.Popen(script_cmd(script, tmp_path / "cut", *WRAP_ARGS), cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    wait_for(os.path.join(cut, "checkpoint.prev.pt"), proc)  # the second checkpoint (step 360) is in
+    proc.kill()
+    proc.communicate(timeout=60)
+    state = runlib.safe_load(os.path.join(cut, "checkpoint.pt"))
+    assert state["t"] >= 360 and state["buffer"]["size"] == 150  # killed after the buffer wrapped
+    p = run_script(script, tmp_path / "cut", *WRAP_ARGS, "--resume")
+    assert "could not replay" not in p.stderr
+    assert read_progress(cut) == read_progress(full)
+    a, b = final_weights(cut), final_weights(full)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)

@@ -453,3 +453,71 @@ def test_optimised_update_equals_plain_spinningup_update(module):
         torch.testing.assert_close(p, w, rtol=1e-5, atol=1e-5)
     moved = max((p - w).abs().max().item() for p, w in zip(agent.actor.parameters(), make_agent(module).actor.parameters()))
     assert moved > 1e-3  # six steps really changed the parameters being compared
+
+
+# --- what no 100k run exercises: the defaults, a wrapped buffer, a lagged previous critic ------
+def test_sac_and_sarc_defaults_are_spinningups():
+    """SpinningUp's sac() defaults (spinup/algos/pytorch/sac/sac.py), written out here, and the
+    paper's SARC settings (kappa 2, phi_prev <- phi after every step, the authors' derivative 1 at
+    the kink); the total is the paper's 2M steps."""
+    spinningup = dict(start_steps=10000, update_after=1000, update_every=50, steps_per_epoch=4000,
+                      eval_episodes=10, batch_size=100, buffer_size=1_000_000, max_ep_len=1000, lr=1e-3,
+                      alpha=0.2, gamma=0.99, polyak=0.995, hidden_sizes=[256, 256], total_steps=2_000_000,
+                      policy_delay=1, autotune=False, q_push=0.0)
+    for module in (sac, sarc):
+        a = vars(module.parse_args([]))
+        assert {k: a[k] for k in spinningup} == spinningup, module.__name__
+    a = sarc.parse_args([])
+    assert (a.kappa, a.prev_update_every, a.kink_grad) == (2.0, 1, 1.0)
+
+
+@pytest.mark.parametrize("module", ["sac", "sarc", "td3", "ddpg"])
+def test_replay_buffer_wraps_as_a_fifo(module):
+    """23 rows into a buffer of 5 (it wraps four times): its rows, ptr, size and last_actions
+    against a plain FIFO of the last 5 rows kept here; and its state saved and loaded mid-wrap."""
+    import importlib
+    m = importlib.import_module(module)
+    rb = m.ReplayBuffer(2, 1, 5, torch.device("cpu"))
+    fifo = []  # (slot it must sit in, row) of every row stored, newest last
+    for t in range(23):
+        o, a, r, o2, d = [t, t + 0.5], [-t / 100], t * 10.0, [t + 1, t + 1.5], float(t % 3 == 0)
+        rb.store(np.array(o), np.array(a), r, np.array(o2), d)
+        fifo.append([*o, *a, r, *o2, d])
+        kept = fifo[-5:]
+        assert rb.size == len(kept) and rb.ptr == (t + 1) % 5
+        for i, row in enumerate(kept):  # the i-th oldest row kept sits in slot (t + 1 - len(kept) + i) % 5
+            assert rb.data[(t + 1 - len(kept) + i) % 5].tolist() == pytest.approx(row)
+        n = min(3, len(kept))
+        assert rb.last_actions(n)[:, 0].tolist() == pytest.approx([row[2] for row in kept[-n:]])
+    again = m.ReplayBuffer(2, 1, 5, torch.device("cpu"))
+    again.load_state_dict(rb.state_dict())
+    assert torch.equal(again.data, rb.data) and (again.ptr, again.size) == (rb.ptr, rb.size)
+    torch.manual_seed(0)
+    o, a, r, o2, d = rb.sample(1000)
+    assert set(r.tolist()) == {row[3] for row in fifo[-5:]}  # samples only the 5 kept rows, all of them
+
+
+def test_retrospective_loss_with_prev_update_every_5_reads_the_previous_copy():
+    """With --prev-update-every 5, after 7 gradient steps phi_prev is the critic of step 5: the
+    critic loss of step 8 equals MSE + (kappa+1) mean|q - y| - kappa mean|q - q_prev| + kappa
+    mean|y - q_prev| with q_prev from a copy of the step-5 critic kept here (not from the
+    agent's own qf_prev, nor its target)."""
+    agent = make_agent(sarc, "--prev-update-every", "5")
+    for n in range(1, 8):
+        agent.update(random_batch(n), n)
+        if n == 5:
+            step5 = copy.deepcopy(agent.qf)
+    o, a, r, o2, d = random_batch(99)
+    alpha = agent.log_alpha.detach().exp()
+    torch.manual_seed(7)
+    loss, _ = agent.critic_loss(o, a, r, o2, d, alpha)
+    torch.manual_seed(7)
+    with torch.no_grad():
+        a2, logp2 = agent.actor(o2)
+        y = r + 0.99 * (1 - d) * (agent.qf_targ(o2, a2).min(0).values - alpha * logp2)
+        q, q_prev = agent.qf(o, a), step5(o, a)
+    k = 2.0
+    by_hand = sum(((q[i] - y) ** 2).mean() + (k + 1) * (q[i] - y).abs().mean() - k * (q[i] - q_prev[i]).abs().mean()
+                  + k * (y - q_prev[i]).abs().mean() for i in range(2))
+    assert loss.item() == pytest.approx(by_hand.item(), rel=1e-5)
+    assert not torch.allclose(q_prev, agent.qf_targ(o, a))  # the target would give another loss
