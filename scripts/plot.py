@@ -107,7 +107,7 @@ def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=Non
         ax.set_title(rundirs.env_label(env))
         ax.xaxis.set_major_formatter(steps_formatter(max_step))
         ax.set_xlabel("environment steps")
-        ax.set_ylabel(METRIC_LABELS.get(metric, metric))
+        ax.set_ylabel(METRIC_LABELS.get(metric, metric) + (" (log scale)" if logy else ""))
         if logy:
             ax.set_yscale("log")
         ax.grid(alpha=0.3)

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# study_figures.sh: regenerate docs/results/, docs/reproduction/, docs/autotune6/ and docs/pybullet/
-# (the figures and tables of docs/results.md, docs/reproduction.md, docs/autotune6.md and
-# docs/pybullet.md) from the runs kept in results/ and the authors' curves and actors in
-# results/reference/. Each line is one of the commands the page of its output shows under its
+# study_figures.sh: regenerate docs/results/, docs/reproduction/, docs/autotune6/, docs/pybullet/ and
+# docs/claims/ (the figures and tables of docs/results.md, docs/reproduction.md, docs/autotune6.md,
+# docs/pybullet.md and docs/claims.md) from the runs kept in results/ and the authors' curves,
+# actors and critics in results/reference/. Each line is one of the commands the page of its output shows under its
 # figure or table.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -174,13 +174,31 @@ python scripts/pybullet_logs.py --runs results/pybullet_100k --random-seeds 0 1 
     --streams $PB/streams.md
 # where SARC helps: SARC - SAC at 100k on the eleven tasks (six DMC on the old inertia, five PyBullet), ours and theirs
 python scripts/sarc_gain.py $T $FL $PBR --reference $REF --step 100000 --out $PB/sarc_gain.md --plot $PB/sarc_gain.png
+# docs/claims.md: the paper's reasons (Figs. 2, 3, 4) at 100k on the authors' physics, and Fig. 4 on their final agents
+CL=docs/claims
+DL=results/delayed_100k
+AL=results/alpha_100k
+mkdir -p "$CL"
+python scripts/claims.py qerror-authors --episodes 10 --plot $CL/qerror_authors.png --csv $CL/qerror_authors.csv \
+    --per-agent $CL/qerror_each.md --out $CL/qerror_authors.md
+python scripts/plot.py $T $FL $DL --envs 'walker-stand*' 'finger-spin*' 'cheetah-run*' --algos sac sarc sac_delayed \
+    --metric q_error --logy --out $CL/qerror_runs.png
+python scripts/claims.py qerror $T $FL $DL --step 40000 100000 200000 --out $CL/qerror_runs.md
+if [[ -d $DL ]]; then
+  python scripts/plot.py $T $FL $DL --envs 'walker-stand*' 'finger-spin*' 'cheetah-run*' --algos sac sarc sac_delayed \
+      --max-step 100000 --out $CL/delayed.png
+  python scripts/claims.py delayed $T $FL $DL --step 40000 100000 --out $CL/delayed.md
+fi
+if [[ -d $AL ]]; then
+  python scripts/claims.py alpha $T $FL $AL --step 40000 100000 --plot $CL/alpha.png --out $CL/alpha.md
+fi
 # Put each table into its page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md), between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'
 import re
 def fill(m):
     body = open(m.group(1)).read().strip()
     return f"{m.group(0).split('-->')[0]}-->\n{body}\n<!-- end table -->"
-for page in ("docs/results.md", "docs/reproduction.md", "docs/autotune6.md", "docs/pybullet.md"):
+for page in ("docs/results.md", "docs/reproduction.md", "docs/autotune6.md", "docs/pybullet.md", "docs/claims.md"):
     text = open(page).read()
     new = re.sub(r"<!-- table: (\S+) -->.*?<!-- end table -->", fill, text, flags=re.S)
     open(page, "w").write(new)

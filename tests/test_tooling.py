@@ -797,11 +797,13 @@ def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, 
 
 
 @pytest.mark.parametrize("page, folder, n_commands", [("results.md", "results", 21), ("reproduction.md", "reproduction", 18),
-                                                     ("autotune6.md", "autotune6", 6), ("pybullet.md", "pybullet", 16)])
+                                                     ("autotune6.md", "autotune6", 6), ("pybullet.md", "pybullet", 16),
+                                                     ("claims.md", "claims", 6)])
 def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, folder, n_commands):
-    """Each page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md) shows
+    """Each page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md,
+    docs/claims.md) shows
     every command of scripts/study_figures.sh that writes into its folder (docs/results/, ...; the
-    tables' commands without their output flags: --out, --per-actor, --plot, and pybullet_logs.py's
+    tables' commands without their output flags: --out, --per-actor, --per-agent, --plot, --csv, and pybullet_logs.py's
     --early and --streams), each table it fills in is written by one of them, and each figure it
     shows is drawn by one of them and committed (board.py's --plot picture too)."""
     script = (SCRIPTS / "study_figures.sh").read_text().replace("\\\n", " ")
@@ -820,10 +822,11 @@ def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, 
         if not any(w.startswith(f"docs/{folder}/") for w in written):
             continue
         outs.update(written)
-        for extra in ("--per-actor", "--plot"):  # a second file written beside the table
+        for extra in ("--per-actor", "--per-agent", "--plot", "--csv"):  # a second file written beside the table
             if extra in words:
                 outs.add(flag(words, extra))
-        commands_.append(line if "plot.py" in line else re.sub(r" --(out|per-actor|plot|early|streams) \S+", "", line))
+        commands_.append(line if "plot.py" in line else
+                         re.sub(r" --(out|per-actor|per-agent|plot|csv|early|streams) \S+", "", line))
     assert len(commands_) == n_commands  # each of its blocks was found
     missing = [c for c in commands_ if c not in flat]
     assert not missing, f"docs/{page} does not show: {missing}"
@@ -882,3 +885,29 @@ def test_shell_scripts_parse_and_lint():
         r = subprocess.run(["shellcheck", "-x", *[f.relative_to(ROOT) for f in scripts]], cwd=ROOT, capture_output=True, text=True)
         assert r.returncode == 0, r.stdout
 
+
+
+def test_table_iqm_normalises_a_pybullet_task_by_its_min_and_max(tmp_path):
+    """A non-DMC task's scores are min-max normalised over all runs of the task in the table.
+    SAC (100, 200, 300, 400) and SARC (500, 600, 800, 900) on HopperBulletEnv-v0: min 100, max
+    900, so SAC's scores are (0, 0.125, 0.25, 0.375) and its IQM (one score cut from each end of
+    four) (0.125 + 0.25) / 2 = 0.1875; SARC's (0.5, 0.625, 0.875, 1), IQM 0.75. (With (0, max)
+    instead they would be 0.278 and 0.778.)"""
+    sac_v, sarc_v = (100.0, 200.0, 300.0, 400.0), (500.0, 600.0, 800.0, 900.0)
+    for s, (a, b) in enumerate(zip(sac_v, sarc_v)):
+        write_run(tmp_path, "HopperBulletEnv-v0", "sac", s, [0.0, a])
+        write_run(tmp_path, "HopperBulletEnv-v0", "sarc", s, [0.0, b])
+    iqm = run_table(tmp_path, "--stats", "--bootstrap", "200").split("Interquartile mean")[1]
+    assert "other tasks: min–max over all runs of the task in this table" in iqm
+    assert md_cells(md_row(iqm, "SAC"))[1] == "0.188" and md_cells(md_row(iqm, "SARC"))[1] == "0.750"
+
+
+def test_plot_marks_a_log_axis_in_its_label(synthetic, tmp_path, monkeypatch):
+    labels = []
+    real = matplotlib.axes.Axes.set_ylabel
+    monkeypatch.setattr(matplotlib.axes.Axes, "set_ylabel", lambda self, s, *a, **k: (labels.append(s), real(self, s, *a, **k))[1])
+    for extra in ([], ["--logy"]):
+        code, _, err = call(plot.main, synthetic, "--metric", "q_error", "--envs", "walker-stand", *extra,
+                            "--out", tmp_path / "q.png")
+        assert code == 0, err
+    assert labels == ["Q-error", "Q-error (log scale)"]
