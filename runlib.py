@@ -505,7 +505,7 @@ def eval_worker(conn, agent_cls, args, dims, test_env_rng):
 class Evaluator:
     """evaluate() once per epoch, by default in a child process on a snapshot of the actor and
     critics, so that the next epoch trains meanwhile: on one core the paper's 10 test episodes
-    per 4000 steps otherwise add ~13% to a run. The child's test env continues exactly where an
+    per 4000 steps otherwise add ~12% to a run (docs/speed.md: 11.9%). The child's test env continues exactly where an
     in-process one would, so the numbers are the same either way at the same thread count
     (tests/test_eval_compile.py).
 

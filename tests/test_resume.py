@@ -321,3 +321,20 @@ def test_wrapped_buffer_kill_9_then_resume_equals_uninterrupted(tmp_path, script
     assert read_progress(cut) == read_progress(full)
     a, b = final_weights(cut), final_weights(full)
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+# ---- kill -9 at any moment: one kill in each window that timing alone would rarely hit ----------
+def test_kill_9_in_a_checkpoint_write_an_evaluation_and_the_final_write_then_resume_is_exact(tmp_path):
+    """tests/kill_anywhere.py's three targeted windows (its --n 20 adds 17 more moments): killed
+    inside the first checkpoint's write (a slow writer makes the window 0.4 s wide), while the
+    child evaluates the first epoch (its row not yet written), and inside final_model.pt's write;
+    each time the rule (the same command plus --resume) ends the run with the uninterrupted
+    run's progress.csv and final weights."""
+    import kill_anywhere as ka
+    ref, wall = ka.reference("sac.py", str(tmp_path))
+    for i, moment in enumerate(ka.moments(3, wall)):
+        r = ka.kill_and_recover("sac.py", str(tmp_path), i, moment)
+        assert r["landed"] == ["write-checkpoint.pt.new.tmp", "eval-200 (its row not yet in progress.csv)",
+                               "write-final_model.pt.tmp"][i], r
+        assert [(how, c) for how, c, _ in r["followed"]] == [("--resume", 0)], r  # one --resume, and it finishes
+        assert ka.same(ka.outcome(r["run_dir"]), ref), moment
