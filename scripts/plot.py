@@ -29,7 +29,8 @@ import runs as rundirs  # noqa: E402
 
 COLORS = {"sarc": "#d62728", "sac": "#228b22", "td3": "#9932cc", "ddpg": "#1f4fd8", "sac_delayed": "#ff8c00"}
 OTHER_COLORS = ["#555555", "#8c564b", "#17becf", "#bcbd22", "#e377c2"]
-LINESTYLES = ["-", "--", ":", "-.", (0, (5, 1, 1, 1))]
+# "--" is the authors' (--reference): a variant of ours never takes it
+LINESTYLES = ["-", ":", "-.", (0, (5, 1, 1, 1)), (0, (3, 1, 1, 1, 1, 1))]
 METRIC_LABELS = {"test_return": "test return", "q_error": "Q-error", "qf_values": "mean Q (training minibatches)",
                  "q_s0a0": "Q(s0, a0) of test episodes"}
 

@@ -4,7 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from helpers import ROOT
+from helpers import ROOT as _ROOT
+
+ROOT = Path(_ROOT)
 
 PAGES = sorted((Path(ROOT) / "docs").glob("*.md"))
 MAX_WORDS_BEFORE_RESULTS = 300
@@ -98,3 +100,55 @@ def test_page_does_not_speak_of_sessions(page):
     """A page states facts (with dates or machines where they matter), not who did what when."""
     found = [m.group(0) for m in SESSIONS.finditer(page.read_text())]
     assert not found, f"docs/{page.name} says {found}"
+
+
+NUMBER = re.compile(r"(?<![\w.])[−+-]?\d+(?:\.\d+)?(?![\w.]*\d)")
+
+
+def numbers(text):
+    """The numbers of a text as (value, decimals): '−15.2' is (-15.2, 1); 100k, x2 and ids are left out."""
+    out = []
+    for m in NUMBER.finditer(text):
+        tok = m.group(0).replace("−", "-").lstrip("+")
+        end = text[m.end():m.end() + 1]
+        if end and (end.isalpha() and end not in "×"):  # 100k, 2M, 3rd: a size or a name, not a figure
+            continue
+        out.append((float(tok), len(tok.split(".")[1]) if "." in tok else 0))
+    return out
+
+
+def test_numbers_reads_figures_as_a_reader_does():
+    assert numbers("P 0.41 [0.27, 0.55], −15.2 (p = 0.80) at 100k, 2M steps, 1 of 46, 2.7×") == [
+        (0.41, 2), (0.27, 2), (0.55, 2), (-15.2, 1), (0.80, 2), (1, 0), (46, 0), (2.7, 1)]
+
+
+def in_order(want, block):
+    """Whether the numbers want appear in block in that order (others between them allowed), each
+    rounded from one given with at least as many decimals."""
+    i = 0
+    for w, dw in want:
+        while i < len(block) and not (block[i][1] >= dw and round(block[i][0], dw) == w):
+            i += 1
+        if i == len(block):
+            return False
+        i += 1
+    return True
+
+
+def test_readme_results_table_numbers_are_on_the_linked_pages():
+    """The figures in the answer column of each row of the README's results table are all in one
+    paragraph (or table) of the page the row links to, in the same order, each at the README's
+    precision or finer (456 is 456.0 there): a number changed in one place only fails here."""
+    readme = (ROOT / "README.md").read_text()
+    table = readme.split("## What has been found")[1].split("\n\n", 2)[2].split("\n\n")[0]
+    rows = [line for line in table.splitlines() if line.startswith("|") and not line.startswith("|---")][1:]
+    assert len(rows) >= 9
+    missing = []
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        answer, link = cells[-2], re.search(r"\]\(([^)#]+)", cells[-1]).group(1)
+        blocks = [numbers(b) for b in re.split(r"\n\s*\n", (ROOT / link).read_text())]
+        want = numbers(answer)
+        if not any(in_order(want, block) for block in blocks):
+            missing.append(f"{cells[0]}: {want} are not together on {link}")
+    assert not missing, missing

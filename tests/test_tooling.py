@@ -874,6 +874,7 @@ def test_plot_colours():
     assert 210 < hue(s["ddpg"][0]) < 240  # blue
     assert 25 < hue(s["sac_delayed"][0]) < 40  # orange
     assert s["sarc"][1] == "-" and s["sarc_alpha0.1"][1] == s["sac_alpha0.1"][1] != "-"
+    assert "--" not in [st for _, st in s.values()]  # dashed is the authors' curves' alone
     assert abs(hue(s["sarc_alpha0.1"][0]) - hue(s["sarc"][0])) < 5  # a shade of the same red
 
 
