@@ -152,3 +152,12 @@ def test_readme_results_table_numbers_are_on_the_linked_pages():
         if not any(in_order(want, block) for block in blocks):
             missing.append(f"{cells[0]}: {want} are not together on {link}")
     assert not missing, missing
+
+
+ISSUE = re.compile(r"\bissues?\s+\d+", re.I)  # this project's; another project's is "pytorch/pytorch issue #7172"
+
+
+@pytest.mark.parametrize("page", [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))], ids=lambda p: p.name)
+def test_page_names_no_issue_number(page):
+    """Issues are not a reader's document: a page says what was found, not which issue asked."""
+    assert not ISSUE.findall(page.read_text()), page
