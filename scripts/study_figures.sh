@@ -192,13 +192,15 @@ fi
 if [[ -d $AL ]]; then
   python scripts/claims.py alpha $T $FL $AL --step 40000 100000 --plot $CL/alpha.png --out $CL/alpha.md
 fi
-# Put each table into its page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md), between its markers <!-- table: FILE --> and <!-- end table -->.
+# Put each table into its page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md, docs/claims.md and the appendix pages docs/appendix/), between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'
 import re
 def fill(m):
     body = open(m.group(1)).read().strip()
     return f"{m.group(0).split('-->')[0]}-->\n{body}\n<!-- end table -->"
-for page in ("docs/results.md", "docs/reproduction.md", "docs/autotune6.md", "docs/pybullet.md", "docs/claims.md"):
+import glob
+for page in ["docs/results.md", "docs/reproduction.md", "docs/autotune6.md", "docs/pybullet.md", "docs/claims.md",
+             *sorted(glob.glob("docs/appendix/*.md"))]:
     text = open(page).read()
     new = re.sub(r"<!-- table: (\S+) -->.*?<!-- end table -->", fill, text, flags=re.S)
     open(page, "w").write(new)

@@ -161,3 +161,43 @@ ISSUE = re.compile(r"\bissues?\s+\d+", re.I)  # this project's; another project'
 def test_page_names_no_issue_number(page):
     """Issues are not a reader's document: a page says what was found, not which issue asked."""
     assert not ISSUE.findall(page.read_text()), page
+
+
+MAX_PROSE_WORDS = 3000  # a results page; its investigations go to docs/appendix/, linked from it
+
+
+def prose_words(text):
+    """Prose words of a page outside its tables, figures, code and comments (as
+    words_before_first_result counts them, over the whole page)."""
+    words, fence, comment, code, previous_blank = 0, None, False, False, True
+    for line in text.splitlines():
+        stripped = line.strip()
+        if comment:
+            comment = "-->" not in stripped
+            continue
+        if fence:
+            fence = None if stripped.startswith(fence) else fence
+            continue
+        if stripped.startswith(("```", "~~~")):
+            fence = stripped[:3]
+            continue
+        blank = not stripped
+        code = (line.startswith("    ") or line.startswith("\t")) and not blank and (previous_blank or code)
+        previous_blank = blank
+        if blank or code or stripped.startswith(("|", "![")):
+            continue
+        stripped, opened, _ = re.sub(r"<!--.*?-->", "", stripped).partition("<!--")
+        comment = bool(opened)
+        words += sum(1 for w in stripped.split() if re.search(r"\w", w))
+    return words
+
+
+def test_prose_words_counts_as_its_docstring_says():
+    page = "# Title two\n\nOne two three.\n\n| a | b |\n|---|---|\n\n    code here\n\n```\nfenced\n```\n<!-- x y -->\n- four five"
+    assert prose_words(page) == 2 + 3 + 2
+
+
+@pytest.mark.parametrize("page", [p for p in PAGES if p.name != "design.md"], ids=lambda p: p.name)
+def test_results_page_is_at_most_3000_prose_words(page):
+    """docs/design.md is a reference and may be longer; every other page reads in a few minutes."""
+    assert prose_words(page.read_text()) <= MAX_PROSE_WORDS

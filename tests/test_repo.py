@@ -110,6 +110,40 @@ def test_every_document_a_file_names_exists():
     assert not missing, "documents named but not in the repository:\n" + "\n".join(missing)
 
 
+def heading_anchors(text):
+    """The anchors GitHub gives a Markdown file's headings: lower case, every character but letters,
+    digits, spaces, '-' and '_' dropped, spaces made '-'; headings in fenced code are none."""
+    out, fence = set(), False
+    for line in text.splitlines():
+        if line.strip().startswith(("```", "~~~")):
+            fence = not fence
+        elif not fence and re.match(r"#{1,6} ", line):
+            title = line.lstrip("#").strip().lower()
+            out.add("".join(c for c in title if c.isalnum() or c in " -_").replace(" ", "-"))
+    return out
+
+
+def test_heading_anchors_as_github_makes_them():
+    assert heading_anchors("## 3. The retrospective term, the kink and `--kink-grad`\n```\n# no\n```\n### α × 2") == {
+        "3-the-retrospective-term-the-kink-and---kink-grad", "α--2"}
+
+
+def test_every_link_to_a_section_finds_it():
+    """A link to FILE#anchor (or #anchor on its own page) names a heading of that file: a section
+    moved to an appendix page leaves no link behind to where it was."""
+    broken = []
+    for path in (f for f in repo_files() if f.endswith(".md")):
+        text = read(path)
+        for target in MD_LINK.findall(text):
+            if re.match(r"[a-z]+:", target) or "#" not in target:
+                continue
+            base, anchor = target.split("#", 1)
+            file = os.path.normpath(os.path.join(os.path.dirname(path), base)) if base else path
+            if os.path.isfile(os.path.join(ROOT, file)) and anchor not in heading_anchors(read(file)):
+                broken.append(f"{path}: {target}")
+    assert not broken, broken
+
+
 def test_no_file_points_outside_the_repository():
     found = [f"{path}: {name}" for path in repo_files() if (text := read(path)) is not None
              for name in OUTSIDE if name in text]

@@ -801,16 +801,19 @@ def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, 
                                                      ("claims.md", "claims", 6)])
 def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, folder, n_commands):
     """Each page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md,
-    docs/claims.md) shows
+    docs/claims.md), with the appendix pages it links to, shows
     every command of scripts/study_figures.sh that writes into its folder (docs/results/, ...; the
     tables' commands without their output flags: --out, --per-actor, --per-agent, --plot, --csv, and pybullet_logs.py's
     --early and --streams), each table it fills in is written by one of them, and each figure it
     shows is drawn by one of them and committed (board.py's --plot picture too)."""
     script = (SCRIPTS / "study_figures.sh").read_text().replace("\\\n", " ")
     text = (ROOT / "docs" / page).read_text()
+    # with the appendix pages it links to (docs/appendix/), which hold its investigations
+    for linked in sorted(set(re.findall(r"\]\(appendix/([\w.-]+\.md)", text))):
+        text += "\n" + (ROOT / "docs" / "appendix" / linked).read_text()
     flat = " ".join(text.split())
     variables = dict(re.findall(r"^(\w+)=(\S+)$", script, flags=re.M))
-    commands_, outs = [], set()
+    commands_, outs, every_out = [], set(), set()
     for line in script.splitlines():
         line = " ".join(line.split())
         if not line.startswith("python scripts/"):
@@ -819,6 +822,8 @@ def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, 
             line = line.replace(f"${k}", v)
         words = shlex.split(line)
         written = [flag(words, f) for f in ("--out", "--early", "--streams") if f in words]
+        every_out.update(written)
+        every_out.update(flag(words, f) for f in ("--per-actor", "--per-agent", "--plot", "--csv") if f in words)
         if not any(w.startswith(f"docs/{folder}/") for w in written):
             continue
         outs.update(written)
@@ -830,10 +835,10 @@ def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, 
     assert len(commands_) == n_commands  # each of its blocks was found
     missing = [c for c in commands_ if c not in flat]
     assert not missing, f"docs/{page} does not show: {missing}"
-    tables = re.findall(r"<!-- table: (\S+) -->", text)
-    assert tables and not set(tables) - outs, set(tables) - outs
-    figures = ["docs/" + f for f in re.findall(rf"!\[[^]]*\]\(({folder}/[^)]+\.png)\)", text)]
-    assert figures and not set(figures) - outs, set(figures) - outs
+    tables = re.findall(r"<!-- table: (\S+) -->", text)  # an appendix page may show another folder's tables
+    assert tables and not set(tables) - every_out, set(tables) - every_out
+    figures = ["docs/" + f for f in re.findall(rf"!\[[^]]*\]\((?:\.\./)?({folder}/[^)]+\.png)\)", text)]
+    assert figures and not set(figures) - every_out, set(figures) - every_out
     assert all((ROOT / f).is_file() for f in figures)
 
 
