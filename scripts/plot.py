@@ -9,6 +9,11 @@ of one algorithm (alpha, 400x300) share its colour in another line style and sha
     python scripts/plot.py runs --algos 'sarc_alpha*' 'sac_alpha*' --out alpha.png
     python scripts/plot.py results/mechanism --reference results/reference/authors_curves.csv
 
+A panel holds at most four curves: with more (four algorithms and their reference curves), each
+algorithm gets a row of panels of its own, each task's column on one y range. --band iqr draws
+the median and the 25-75% band instead of the mean and ± 1 std; --sharey puts every panel on one
+y range.
+
 --reference FILE overlays the authors' released curves (dashed, the same colour as ours) for every
 exp name they have (sac, sarc, td3, ddpg), over the steps our runs cover; with --metric qf_values
 their critic 1's mean Q (mean_q1) is drawn. --max-step S draws every run up to step S only.
@@ -19,6 +24,7 @@ import os
 import sys
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.colors as mcolors  # noqa: E402
@@ -68,19 +74,49 @@ def steps_formatter(max_step):
     return FuncFormatter(lambda x, _: f"{x:g}")
 
 
-def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=None):
+MAX_SERIES = 4  # curves a panel holds before the figure becomes small multiples, one algorithm a row
+
+
+def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=None, sharey=False, band="std"):
     """Draw the figure; write out_base.png and out_base.pdf; return their paths. reference:
-    {(env, exp): runs} drawn dashed beside ours of the same (env, exp)."""
+    {(env, exp): runs} drawn dashed beside ours of the same (env, exp). Where a task's panel
+    would hold more than MAX_SERIES curves (ours and the reference's), each algorithm gets a row
+    of its own, one panel per task, the tasks' columns on one y range. sharey: every panel on
+    one y range. band: "std", the mean and ± 1 std over seeds; "iqr", the median and the 25-75%
+    quantiles (one runaway seed cannot stretch it)."""
     envs, exps = rundirs.envs_of(groups), rundirs.exps_of(groups)
     style = styles(exps)
-    cols = min(cols, len(envs))
-    rows = math.ceil(len(envs) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.4 * rows), squeeze=False)
-    for ax in axes.flat[len(envs):]:
+
+    def has_ref(env, exp):
+        ref = (reference or {}).get((rundirs.reference_task(env), exp))
+        return bool(ref) and (env, exp) in groups and metric in ref[0].data
+
+    series = max(sum((env, e) in groups for e in exps) + sum(has_ref(env, e) for e in exps) for env in envs)
+    if series > MAX_SERIES:  # small multiples: a row per algorithm, a column per task
+        panels = [(env, [exp]) for exp in exps for env in envs]
+        cols, rows = len(envs), len(exps)
+        fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.8 * rows), squeeze=False,
+                                 sharey="col" if not sharey else True)
+    else:
+        panels = [(env, exps) for env in envs]
+        cols = min(cols, len(envs))
+        rows = math.ceil(len(envs) / cols)
+        fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.4 * rows), squeeze=False, sharey=sharey)
+    for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
-    for ax, env in zip(axes.flat, envs):
+
+    def centre_band(values):
+        if band == "iqr":
+            q25, med, q75 = (np.percentile(values, q, axis=0) for q in (25, 50, 75))
+            return med, q25, q75
+        mean, std = rundirs.mean_std(values)
+        return mean, mean - std, mean + std
+
+    for ax, (env, panel_exps) in zip(axes.flat, panels):
+        ax.set_title(rundirs.env_label(env) + (f": {rundirs.exp_label(panel_exps[0])}" if len(panel_exps) == 1
+                                                and len(exps) > 1 else ""), fontsize=10)
         max_step = 0
-        for exp in exps:
+        for exp in panel_exps:
             runs = groups.get((env, exp))
             if not runs:
                 continue
@@ -88,24 +124,23 @@ def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=Non
             if len(steps) == 0:
                 print(f"warning: {env} {exp}: the seeds share no step, not drawn", file=sys.stderr)
                 continue
-            mean, std = rundirs.mean_std(values)
+            mid, lo, hi = centre_band(values)
             colour, ls = style[exp]
-            ax.plot(steps, mean, color=colour, linestyle=ls, linewidth=1.6,
+            ax.plot(steps, mid, color=colour, linestyle=ls, linewidth=1.6,
                     label=f"{rundirs.exp_label(exp)} (n={len(runs)})")
-            ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.18, linewidth=0)
+            ax.fill_between(steps, lo, hi, color=colour, alpha=0.18, linewidth=0)
             max_step = max(max_step, steps[-1])
-        for exp in exps:
-            ref = (reference or {}).get((rundirs.reference_task(env), exp))
-            if not ref or (env, exp) not in groups or metric not in ref[0].data:
+        for exp in panel_exps:
+            if not has_ref(env, exp):
                 continue
+            ref = reference[(rundirs.reference_task(env), exp)]
             steps, values = rundirs.align(ref, metric)
             keep = steps <= max_step
-            mean, std = rundirs.mean_std(values[:, keep])
+            mid, lo, hi = centre_band(values[:, keep])
             colour, _ = style[exp]
-            ax.plot(steps[keep], mean, color=colour, linestyle="--", linewidth=1.2,
+            ax.plot(steps[keep], mid, color=colour, linestyle="--", linewidth=1.2,
                     label=f"{rundirs.exp_label(exp)}, authors (n={len(ref)})")
-            ax.fill_between(steps[keep], mean - std, mean + std, color=colour, alpha=0.07, linewidth=0)
-        ax.set_title(rundirs.env_label(env))
+            ax.fill_between(steps[keep], lo, hi, color=colour, alpha=0.07, linewidth=0)
         ax.xaxis.set_major_formatter(steps_formatter(max_step))
         ax.set_xlabel("environment steps")
         ax.set_ylabel(METRIC_LABELS.get(metric, metric) + (" (log scale)" if logy else ""))
@@ -144,6 +179,10 @@ def main(argv=None):
     p.add_argument("--max-step", type=int, metavar="S", help="draw only the epochs up to step S")
     p.add_argument("--reference", metavar="FILE", help="overlay the curves of a reference file, e.g. "
                    "results/reference/authors_curves.csv (the authors' released runs)")
+    p.add_argument("--sharey", action="store_true", help="every panel on one y range (panels of one quantity "
+                   "read side by side)")
+    p.add_argument("--band", choices=("std", "iqr"), default="std", help="std: mean and +-1 std over seeds; iqr: "
+                   "median and 25-75%% quantiles, which one runaway seed cannot stretch")
     args = p.parse_args(argv)
     try:
         runs = rundirs.load_runs(args.logdirs, args.envs, args.algos)
@@ -157,7 +196,7 @@ def main(argv=None):
         ref = (rundirs.group_runs(rundirs.load_reference(args.reference, rundirs.reference_tasks(runs), args.algos))
                if args.reference else None)
         paths = plot(rundirs.group_runs(runs), args.metric, base if ext.lower() in (".png", ".pdf") else out,
-                     args.cols, args.logy, args.title, ref)
+                     args.cols, args.logy, args.title, ref, args.sharey, args.band)
     except (KeyError, FileNotFoundError) as e:
         p.exit(1, f"plot.py: {e.args[0]}\n")
     print("\n".join(paths))

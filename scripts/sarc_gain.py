@@ -113,18 +113,24 @@ def draw(rows, step, rho, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7.5, 4.8))
-    labels = []
-    for side, label, style in ((7, "authors'", dict(mfc="white", color="#555555", marker="s")),
-                               (6, "ours", dict(color="#d62728", marker="o"))):
+    fig, ax = plt.subplots(figsize=(7.5, 5.4))
+    labels, key = [], {}
+    # tasks of nearly equal m sit on one x: each task is a number beside its points, named in a key
+    # below the axes; theirs a little left of the task's m, ours a little right, so the pair reads apart
+    order = sorted(rows, key=lambda r: r[5])
+    number = {r[0]: i + 1 for i, r in enumerate(order)}
+    for side, label, style, nudge in ((7, "authors'", dict(mfc="white", color="#555555", marker="s"), 0.975),
+                                      (6, "ours", dict(color="#d62728", marker="o"), 1.025)):
         pts = [(r[5], r[side], r[4], r[0]) for r in rows if r[side] is not None]
         for i, (m, (d, lo, hi, *_), r_star, env) in enumerate(pts):
             y = d / r_star
             err = [[y - lo / r_star], [hi / r_star - y]] if np.isfinite(lo) else None
-            ax.errorbar(m, y, yerr=err, ls="none", capsize=3, ms=6, label=label if i == 0 else None, **style)
+            ax.errorbar(m * nudge, y, yerr=err, ls="none", capsize=3, ms=6, label=label if i == 0 else None, **style)
             if side == 7:
-                labels.append(ax.annotate(rundirs.env_label(rundirs.reference_task(env)).replace("BulletEnv-v0", " (Bullet)"),
-                                          (m, y), xytext=(4, 3), textcoords="offset points", fontsize=7))
+                key[number[env]] = rundirs.env_label(rundirs.reference_task(env)).replace("BulletEnv-v0", " (Bullet)")
+                labels.append(ax.annotate(str(number[env]), (m * nudge, y), xytext=(-10, 3),
+                                          textcoords="offset points", fontsize=8, ha="right"))
+    fig.text(0.01, 0.01, "  ".join(f"{k} {v}" for k, v in sorted(key.items())), fontsize=7, wrap=True)
     ax.axhline(0, color="#888888", lw=0.8)
     ax.set_xscale("log")
     from matplotlib.ticker import LogFormatterSciNotation
@@ -135,12 +141,12 @@ def draw(rows, step, rho, path):
             return f"{x:g}" if super().__call__(x, pos) else ""
     ax.xaxis.set_major_formatter(Plain())
     ax.xaxis.set_minor_formatter(Plain(labelOnlyBase=False))
-    ax.set_xlabel("entropy bonus beside the reward: alpha * dim(A) * T / R*")
+    ax.set_xlabel("entropy bonus beside the reward: alpha * dim(A) * T / R* (log scale)")
     ax.set_ylabel(f"(SARC - SAC) / R* at {step:,} steps")
     ax.set_title("; ".join(f"{name}: Spearman rho {fmt_num(r, 2)} (p {fmt_p(p)}, {n} tasks)"
                            for name, (r, p, n) in rho.items()), fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     spread_labels(fig, labels)
     import plot
     plot.save(fig, os.path.splitext(path)[0], dpi=130)

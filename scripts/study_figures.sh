@@ -46,7 +46,7 @@ if [[ -d results/fingerspin ]]; then
 fi
 if [[ -d results/fingerspin_legacy ]]; then
   # the follow-up: finger-spin with MuJoCo < 2.1.2's capsule inertia, beside today's and the authors'
-  python scripts/plot.py results/fingerspin results/fingerspin_legacy --reference $REF --cols 2 \
+  python scripts/plot.py results/fingerspin results/fingerspin_legacy --reference $REF --cols 2 --sharey \
       --out $OUT/fingerspin_legacy.png
   python scripts/table.py results/fingerspin results/fingerspin_legacy --step 40000 100000 200000 --reference $REF \
       --against sac sarc --out $OUT/fingerspin_legacy.md
@@ -137,7 +137,7 @@ mkdir -p "$PB"
 if [[ -d $PBR ]]; then
   # the figure: our sac and sarc on the five tasks, the authors' dashed; test return and mean Q
   python scripts/plot.py $PBR --algos sac sarc --reference $REF --max-step 100000 --cols 3 --out $PB/pybullet_100k.png
-  python scripts/plot.py $PBR --algos sac sarc --metric qf_values --reference $REF --max-step 100000 --cols 3 \
+  python scripts/plot.py $PBR --algos sac sarc --metric qf_values --reference $REF --max-step 100000 --cols 3 --band iqr \
       --out $PB/pybullet_100k_mean_q.png
   # the boards: every cell against the authors' runs, Holm over the board
   python scripts/board.py $PBR --algos sac sarc --reference $REF --step 40000 100000 --out $PB/board_return.md \

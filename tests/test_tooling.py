@@ -917,3 +917,29 @@ def test_plot_marks_a_log_axis_in_its_label(synthetic, tmp_path, monkeypatch):
                             "--out", tmp_path / "q.png")
         assert code == 0, err
     assert labels == ["Q-error", "Q-error (log scale)"]
+
+
+def test_plot_small_multiples_beyond_four_curves_a_panel(tmp_path, drawn_lines):
+    """Five algorithms on one task would be five curves a panel: each gets its own panel, titled
+    with the task and the algorithm, one curve each. Four stay together in one panel."""
+    for exp in ("sac", "sarc", "td3", "ddpg", "sac_delayed"):
+        for s in range(2):
+            write_run(tmp_path / "r", "walker-stand", exp, s, [1.0 + s, 2.0])
+    code, _, err = call(plot.main, tmp_path / "r", "--out", tmp_path / "f.png")
+    assert code == 0, err
+    titles = sorted(t for t, *_ in drawn_lines)
+    assert titles == sorted(f"Walker-Stand: {lab}" for lab in ("SAC", "SARC", "TD3", "DDPG", "delayed SAC"))
+    drawn_lines.clear()
+    code, _, err = call(plot.main, tmp_path / "r", "--algos", "sac", "sarc", "td3", "ddpg", "--out", tmp_path / "g.png")
+    assert code == 0 and {t for t, *_ in drawn_lines} == {"Walker-Stand"} and len(drawn_lines) == 4
+
+
+def test_plot_band_iqr_draws_the_median(tmp_path, drawn_lines):
+    """Five seeds ending at 1, 2, 3, 4 and 100 (a runaway): the median line is at 3, the mean's at 22."""
+    for s, v in enumerate([1.0, 2.0, 3.0, 4.0, 100.0]):
+        write_run(tmp_path / "r", "walker-stand", "sac", s, [0.0, v])
+    for band, expected in (("iqr", 3.0), ("std", 22.0)):
+        drawn_lines.clear()
+        code, _, err = call(plot.main, tmp_path / "r", "--band", band, "--out", tmp_path / f"{band}.png")
+        assert code == 0, err
+        assert drawn_lines[0][4][-1] == pytest.approx(expected)
