@@ -399,12 +399,9 @@ def qerror_authors(args):
 
 def draw_authors(rows, path):
     """Per task, each agent's paper's and soft Q-error (log axis), SAC and SARC side by side."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from plot import COLORS as colours, plt
     tasks = [t for t in FIG4_TASKS if any(r["task"] == t for r in rows)]
     fig, axes = plt.subplots(1, len(tasks), figsize=(3.6 * len(tasks), 3.4), squeeze=False, sharey=True)
-    colours = {"sac": "#2ca02c", "sarc": "#d62728"}
     for ax, task in zip(axes[0], tasks):
         for i, (key, label) in enumerate((("q_error", "paper's"), ("soft_q_error", "soft"))):
             for j, algo in enumerate(("sac", "sarc")):
@@ -419,22 +416,22 @@ def draw_authors(rows, path):
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel("Q-error (log scale)")
     axes[0][0].legend(fontsize=8)
-    fig.suptitle("The authors' final agents (2M steps), legacy inertia: dots = agents, bar = geometric mean", fontsize=9)
+    finish(fig, "The authors' final agents (2M steps), legacy inertia: dots = agents, bar = geometric mean", path, 120)
+
+
+def finish(fig, title, path, dpi):
+    """Title, layout, then path (.png) and its .pdf twin through plot.py's writer."""
+    from plot import save
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    print(path)
+    print("\n".join(save(fig, os.path.splitext(path)[0], dpi)))
 
 
 # ---- Fig. 3's figure: one panel per (task, α), SAC and SARC ------------------------------------------
 def draw_alpha(groups, path, max_step=None):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from plot import COLORS as colours, plt
     envs_ = rundirs.envs_of(groups)
     fig, axes = plt.subplots(len(envs_), len(ALPHAS), figsize=(3.4 * len(ALPHAS), 2.6 * len(envs_)), squeeze=False)
-    colours = {"sac": "#2ca02c", "sarc": "#d62728"}
     for i, env in enumerate(envs_):
         lim = [np.inf, -np.inf]
         for j, a in enumerate(ALPHAS):
@@ -458,12 +455,7 @@ def draw_alpha(groups, path, max_step=None):
         ax.set_xlabel("environment steps")
     for row in axes:
         row[0].set_ylabel("test return")
-    fig.suptitle("Fig. 3 at 100k, authors' physics: line = mean over seeds, band = ± 1 std", fontsize=9)
-    fig.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    print(path)
+    finish(fig, "Fig. 3 at 100k, authors' physics: line = mean over seeds, band = ± 1 std", path, 110)
 
 
 def main(argv=None):

@@ -148,3 +148,23 @@ def test_gain_change_and_stouffer_against_hand(tmp_path):
     z1, z2 = sps.norm.isf(sps.t.sf(2.0, 4.0)), -sps.norm.isf(sps.t.cdf(-0.5, 9.0))
     assert z == pytest.approx((z1 + z2) / np.sqrt(2)) and p == pytest.approx(2 * sps.norm.sf(abs(z)))
     assert claims.gain_change(groups, "walker-walk-legacyinertia", 100000) is None
+
+
+def test_alpha_subcommand_writes_its_three_tables_and_figure(tmp_path, capsys):
+    """sac and sarc at α 0.1, 0.2 (the plain exp names) and 0.4 on walker-walk, 3 seeds: SARC's
+    gain is 10, 20 and 40; the gain-change row is 40 − 10 = 30; the best of each is α 0.4's."""
+    env = "walker-walk-legacyinertia"
+    for a, base in (("0.1", 100.0), ("0.2", 200.0), ("0.4", 400.0)):
+        gain = {"0.1": 10.0, "0.2": 20.0, "0.4": 40.0}[a]
+        for algo, add in (("sac", 0.0), ("sarc", gain)):
+            for seed, noise in enumerate((-1.0, 0.0, 1.0)):
+                write_run(tmp_path, env, claims.alpha_exp(algo, a), seed, [0.0, base + add + noise], steps=[4000, 8000])
+    png = tmp_path / "alpha.png"
+    claims.main(["alpha", str(tmp_path), "--step", "8000", "--gain-step", "8000", "--plot", str(png)])
+    out = capsys.readouterr().out
+    assert png.is_file() and png.read_bytes()[:4] == b"\x89PNG"
+    gain_row = next(line for line in out.splitlines() if line.startswith("| Walker-Walk") and "[" in line
+                    and line.count("|") == 6)
+    assert gain_row.split("|")[2].strip().startswith("30.0 [")
+    best = next(line for line in out.splitlines() if "0.4: " in line and "best" not in line)
+    assert "0.4: 400.0 ± 1.0 (3)" in best and "0.4: 440.0 ± 1.0 (3)" in best and "| 40.0 [" in best

@@ -26,7 +26,27 @@ def words_before_first_result(text):
     in it, so `±` or `—` alone is none. A page with neither a table nor a figure (a design note)
     has no result to lead with and returns (count of all its prose words, False).
     """
-    words, title_seen, fence, comment, code, previous_blank = 0, False, None, False, False, True
+    words, title_seen = 0, False
+    for kind, stripped in page_lines(text):
+        if kind == "result":
+            return words, True
+        if kind == "prose":
+            if not title_seen and stripped.startswith("# "):
+                title_seen = True
+                continue
+            words += count_words(stripped)
+    return words, False
+
+
+def count_words(line):
+    return sum(1 for w in line.split() if re.search(r"\w", w))
+
+
+def page_lines(text):
+    """(kind, line) for each line a reader meets, as words_before_first_result describes: kind
+    "result" for a table row, an image or a `<!-- table:` marker; "prose" for the rest, its
+    in-line comments taken out; blank lines, comments, fenced and indented code are left out."""
+    fence, comment, code, previous_blank = None, False, False, True
     for line in text.splitlines():
         stripped = line.strip()
         if comment:  # inside a multi-line HTML comment
@@ -38,8 +58,9 @@ def words_before_first_result(text):
         if stripped.startswith(("```", "~~~")):
             fence = stripped[:3]
             continue
-        if stripped.startswith("<!-- table:") or stripped.startswith("|") or stripped.startswith("!["):
-            return words, True
+        if stripped.startswith(("<!-- table:", "|", "![")):
+            yield "result", stripped
+            continue
         blank = not stripped
         code = (line.startswith("    ") or line.startswith("\t")) and not blank and (previous_blank or code)
         previous_blank = blank
@@ -48,11 +69,7 @@ def words_before_first_result(text):
         # a comment within the line has no words; one that goes on over the next lines, none there
         stripped, opened, _ = re.sub(r"<!--.*?-->", "", stripped).partition("<!--")
         comment = bool(opened)
-        if not title_seen and stripped.startswith("# "):
-            title_seen = True
-            continue
-        words += sum(1 for w in stripped.split() if re.search(r"\w", w))
-    return words, False
+        yield "prose", stripped
 
 
 def test_words_before_first_result_counts_as_its_docstring_says():
@@ -167,29 +184,9 @@ MAX_PROSE_WORDS = 3000  # a results page; its investigations go to docs/appendix
 
 
 def prose_words(text):
-    """Prose words of a page outside its tables, figures, code and comments (as
-    words_before_first_result counts them, over the whole page)."""
-    words, fence, comment, code, previous_blank = 0, None, False, False, True
-    for line in text.splitlines():
-        stripped = line.strip()
-        if comment:
-            comment = "-->" not in stripped
-            continue
-        if fence:
-            fence = None if stripped.startswith(fence) else fence
-            continue
-        if stripped.startswith(("```", "~~~")):
-            fence = stripped[:3]
-            continue
-        blank = not stripped
-        code = (line.startswith("    ") or line.startswith("\t")) and not blank and (previous_blank or code)
-        previous_blank = blank
-        if blank or code or stripped.startswith(("|", "![")):
-            continue
-        stripped, opened, _ = re.sub(r"<!--.*?-->", "", stripped).partition("<!--")
-        comment = bool(opened)
-        words += sum(1 for w in stripped.split() if re.search(r"\w", w))
-    return words
+    """Prose words of a whole page, its title included, outside its tables, figures, code and
+    comments (the lines page_lines calls prose)."""
+    return sum(count_words(line) for kind, line in page_lines(text) if kind == "prose")
 
 
 def test_prose_words_counts_as_its_docstring_says():
