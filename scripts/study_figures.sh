@@ -128,7 +128,7 @@ if [[ -d $A6 && -d $T ]]; then
       --digits 3 --out $AT/log_pi.md
 fi
 # their final actors on both physics, beside the return they logged
-python scripts/authors_actors.py --jobs 2 --out $RP/actors.md --per-actor $RP/actors_each.md
+python scripts/analysis/authors_actors.py --jobs 2 --out $RP/actors.md --per-actor $RP/actors_each.md
 # docs/pybullet.md: Appendix A at 100k steps (sac and sarc on the five PyBullet tasks), against the authors' runs
 PB=docs/pybullet
 PBR=results/pybullet_100k
@@ -168,29 +168,29 @@ if [[ -d $RT && -d $PBR ]]; then
       --reference $REF --against sarc --digits 2 --out $PB/reacher_tld_sarc_log_pi.md
 fi
 # their final PyBullet actors in our tasks, beside the return they logged
-python scripts/authors_actors.py --suite pybullet --jobs 2 --out $PB/actors.md --per-actor $PB/actors_each.md
+python scripts/analysis/authors_actors.py --suite pybullet --jobs 2 --out $PB/actors.md --per-actor $PB/actors_each.md
 # what their logs show: episode lengths of the first epochs, the time limit, one env stream or one per run
-python scripts/pybullet_logs.py --runs results/pybullet_100k --random-seeds 0 1 2 3 4 --early $PB/early_epochs.md \
+python scripts/analysis/pybullet_logs.py --runs results/pybullet_100k --random-seeds 0 1 2 3 4 --early $PB/early_epochs.md \
     --streams $PB/streams.md
 # where SARC helps: SARC - SAC at 100k on the eleven tasks (six DMC on the old inertia, five PyBullet), ours and theirs
-python scripts/sarc_gain.py $T $FL $PBR --reference $REF --step 100000 --out $PB/sarc_gain.md --plot $PB/sarc_gain.png
+python scripts/analysis/sarc_gain.py $T $FL $PBR --reference $REF --step 100000 --out $PB/sarc_gain.md --plot $PB/sarc_gain.png
 # docs/claims.md: the paper's reasons (Figs. 2, 3, 4) at 100k on the authors' physics, and Fig. 4 on their final agents
 CL=docs/claims
 DL=results/delayed_100k
 AL=results/alpha_100k
 mkdir -p "$CL"
-python scripts/claims.py qerror-authors --episodes 10 --plot $CL/qerror_authors.png --csv $CL/qerror_authors.csv \
+python scripts/analysis/claims.py qerror-authors --episodes 10 --plot $CL/qerror_authors.png --csv $CL/qerror_authors.csv \
     --per-agent $CL/qerror_each.md --out $CL/qerror_authors.md
 python scripts/plot.py $T $FL $DL --envs 'walker-stand*' 'finger-spin*' 'cheetah-run*' --algos sac sarc sac_delayed \
     --metric q_error --logy --out $CL/qerror_runs.png
-python scripts/claims.py qerror $T $FL $DL --step 40000 100000 200000 --out $CL/qerror_runs.md
+python scripts/analysis/claims.py qerror $T $FL $DL --step 40000 100000 200000 --out $CL/qerror_runs.md
 if [[ -d $DL ]]; then
   python scripts/plot.py $T $FL $DL --envs 'walker-stand*' 'finger-spin*' 'cheetah-run*' --algos sac sarc sac_delayed \
       --max-step 100000 --out $CL/delayed.png
-  python scripts/claims.py delayed $T $FL $DL --step 40000 100000 --out $CL/delayed.md
+  python scripts/analysis/claims.py delayed $T $FL $DL --step 40000 100000 --out $CL/delayed.md
 fi
 if [[ -d $AL ]]; then
-  python scripts/claims.py alpha $T $FL $AL --step 40000 100000 --plot $CL/alpha.png --out $CL/alpha.md
+  python scripts/analysis/claims.py alpha $T $FL $AL --step 40000 100000 --plot $CL/alpha.png --out $CL/alpha.md
 fi
 # Put each table into its page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md, docs/claims.md and the appendix pages docs/appendix/), between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'

@@ -5,8 +5,10 @@ import sys
 import pytest
 import torch
 
-# Tests import the top-level scripts (envs, sac, sarc, ...) as modules.
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+# Tests import the top-level scripts (envs, sac, sarc, ...) as modules, and the tools (scripts/) and
+# the analyses behind the pages (scripts/analysis/) too.
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path[:0] = [_ROOT, os.path.join(_ROOT, "scripts"), os.path.join(_ROOT, "scripts", "analysis")]
 
 
 @pytest.fixture(autouse=True)

@@ -1,4 +1,4 @@
-"""Tests of scripts/claims.py (docs/claims.md): the Q-error of an authors' released agent against
+"""Tests of scripts/analysis/claims.py (docs/claims.md): the Q-error of an authors' released agent against
 the same agent rebuilt here with plain matrix products, and the statistics of the Fig. 2-4 tables
 against values computed by hand."""
 import os

@@ -1,7 +1,7 @@
 """Tests of the PyBullet half (issue 34): the authors' PyBullet rows of results/reference/
 authors_curves.csv through the reference loader, their released PyBullet actors in our tasks
-(scripts/authors_actors.py --suite pybullet), and what their logs show about their runs
-(scripts/pybullet_logs.py)."""
+(scripts/analysis/authors_actors.py --suite pybullet), and what their logs show about their runs
+(scripts/analysis/pybullet_logs.py)."""
 import csv
 import sys
 from pathlib import Path

@@ -1,5 +1,5 @@
 """Tests of the reproduction tooling (issue 21): the authors' released actors evaluated in our
-tasks (scripts/authors_actors.py) and the scoreboard against their curves (scripts/board.py)."""
+tasks (scripts/analysis/authors_actors.py) and the scoreboard against their curves (scripts/board.py)."""
 import contextlib
 import io
 import json
@@ -339,29 +339,32 @@ def test_env_seed_gives_runs_of_different_seeds_the_authors_one_env_stream(tmp_p
 
 
 def test_sarc_gain_picture_prints_no_task_name_over_another(tmp_path, monkeypatch):
-    """Two tasks at the same m with the same gain: their names start at one point, and the picture
-    moves the second below the first, as saved."""
+    """Two tasks at the same m with the same gain: their numbers start at one point, and the
+    picture moves the second below the first, as saved; the key below the axes names each number
+    (tasks numbered in order of m)."""
     same = {"sac": [[0, 100], [0, 200], [0, 300]], "sarc": [[0, 500], [0, 600], [0, 1000]]}
     curves = {(t, a): c for t in ("walker-stand", "walker-walk") for a, c in same.items()}
     curves.update({("cheetah-run", "sac"): [[0, 300], [0, 400], [0, 500]], ("cheetah-run", "sarc"): [[0, 10], [0, 20], [0, 30]]})
     ref = write_reference(tmp_path / "ref.csv", curves)
     write_run(tmp_path / "runs", "walker-stand-legacyinertia", "sac", 0, [0, 100])
     monkeypatch.setattr(sarc_gain, "action_dims", lambda tasks: {t: (2 if t == "cheetah-run" else 6, 1000) for t in tasks})
-    boxes, ticks = [], []
+    boxes, ticks, keys = [], [], []
 
     def look(fig, renderer):
         boxes.append({t.get_text(): t.get_window_extent(renderer) for t in fig.axes[0].texts})
+        keys.append(" ".join(t.get_text() for t in fig.texts))
         ticks.append([t.get_text() for t in fig.axes[0].get_xticklabels(which="both") if t.get_text()])
     after_each_save(monkeypatch, look)
     with contextlib.redirect_stdout(io.StringIO()):
         sarc_gain.main([str(tmp_path / "runs"), "--reference", str(ref), "--step", "8000", "--out",
                         str(tmp_path / "gain.md"), "--plot", str(tmp_path / "gain.png")])
     assert len(boxes) == 2  # png and pdf
-    for named in boxes:
-        assert sorted(named) == ["Cheetah-Run", "Walker-Stand", "Walker-Walk"]
+    for named, key in zip(boxes, keys):
+        assert sorted(named) == ["1", "2", "3"]
+        assert "1 Cheetah-Run  2 Walker-Stand  3 Walker-Walk" in key  # cheetah-run's m is the smallest
         names = list(named.values())
         assert not any(a.overlaps(b) for i, a in enumerate(names) for b in names[i + 1:])
-        walkers = named["Walker-Stand"], named["Walker-Walk"]
+        walkers = named["2"], named["3"]
         assert walkers[0].x0 == walkers[1].x0 and walkers[0].y0 != walkers[1].y0  # moved down, not aside
     # m's log axis labels its ticks as plain numbers (0.8, 1), not as mathtext powers of ten
     for labels in ticks:

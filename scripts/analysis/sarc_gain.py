@@ -1,7 +1,7 @@
 """Where does SARC help? Per task, SARC - SAC at one step (ours and the authors'), against how
 large SAC's fixed entropy bonus is beside the task's reward.
 
-    python scripts/sarc_gain.py results/table1_100k results/fingerspin_legacy results/pybullet_100k \\
+    python scripts/analysis/sarc_gain.py results/table1_100k results/fingerspin_legacy results/pybullet_100k \\
         --reference results/reference/authors_curves.csv --step 100000 --out gain.md --plot gain.png
 
 The measure of the bonus, per task: m = alpha * dim(A) * T / R*, where alpha * dim(A) is the scale
@@ -22,9 +22,12 @@ import sys
 import numpy as np
 from scipy import stats as sps
 
-import runs as rundirs
-import stats
-from table import Markdown, emit, fmt_num, fmt_p, summarise
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # scripts/analysis/ -> the repository
+sys.path[:0] = [ROOT, os.path.join(ROOT, "scripts")]
+
+import runs as rundirs  # noqa: E402
+import stats  # noqa: E402
+from table import Markdown, emit, fmt_num, fmt_p, summarise  # noqa: E402
 
 ALGOS = ("sac", "sarc")
 DMC_EPISODE = 1000  # a DeepMind Control episode: 1000 steps (dm_control's own time limit, no gymnasium spec)
@@ -193,5 +196,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     main()

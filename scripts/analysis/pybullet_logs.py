@@ -3,8 +3,8 @@ beside ours: the episode lengths of the first epochs (these tasks end an episode
 falls), how their episodes end (the time limit), and whether their runs of a task share one
 environment stream, as their DMC runs do.
 
-    python scripts/pybullet_logs.py                                   # both pages' tables to stdout
-    python scripts/pybullet_logs.py --random-seeds 0 1 2 3 4 --early docs/pybullet/early_epochs.md \\
+    python scripts/analysis/pybullet_logs.py                                   # both pages' tables to stdout
+    python scripts/analysis/pybullet_logs.py --random-seeds 0 1 2 3 4 --early docs/pybullet/early_epochs.md \\
         --streams docs/pybullet/streams.md
 
 Their loop (SpinningUp's sac.py) takes uniform random actions while t <= 10000, i.e. in all of
@@ -28,7 +28,7 @@ import sys
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # scripts/analysis/ -> the repository
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "scripts"))
 

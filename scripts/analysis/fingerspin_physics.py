@@ -11,13 +11,13 @@ finger-spin and finger-spin-legacyinertia), the reward of episodes of uniform ra
 what SAC and SARC see in their first 10,000 steps (--start-steps), the only reward signal they
 start from on this sparse task (reward 1 per step while the spinner turns at 15 rad/s or faster).
 
-    python scripts/fingerspin_physics.py --episodes 200       # prints one line per model
+    python scripts/analysis/fingerspin_physics.py --episodes 200       # prints one line per model
 """
 import argparse
 import os
 import sys
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))  # the repository
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402  (sets MUJOCO_GL before dm_control is imported)

@@ -5,10 +5,10 @@ physics and on MuJoCo < 2.1.2's capsule inertia (envs.py's -legacyinertia tasks)
 actors in pybullet-envs-gymnasium's tasks (theirs ran in old gym's pybullet_envs): which physics
 do their runs belong to, and are our tasks theirs?
 
-    python scripts/authors_actors.py                                  # the 60 DMC actors, 10 episodes each
-    python scripts/authors_actors.py --tasks walker-walk --algos sarc --episodes 3
-    python scripts/authors_actors.py --jobs 2 --out docs/reproduction/actors.md --per-actor docs/reproduction/actors_runs.md
-    python scripts/authors_actors.py --suite pybullet --out docs/pybullet/actors.md --per-actor docs/pybullet/actors_each.md
+    python scripts/analysis/authors_actors.py                                  # the 60 DMC actors, 10 episodes each
+    python scripts/analysis/authors_actors.py --tasks walker-walk --algos sarc --episodes 3
+    python scripts/analysis/authors_actors.py --jobs 2 --out docs/reproduction/actors.md --per-actor docs/reproduction/actors_runs.md
+    python scripts/analysis/authors_actors.py --suite pybullet --out docs/pybullet/actors.md --per-actor docs/pybullet/actors_each.md
 
 Each actor runs --episodes deterministic episodes (the squashed mean action tanh(mu), as their
 test episodes), the env seeded with --env-seed (PyBullet: --env-seed + the run's seed, a stream per
@@ -37,7 +37,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from scipy import stats as scipy_stats
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # scripts/analysis/ -> the repository
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "scripts"))
 

@@ -3,8 +3,8 @@ a replay buffer of --buffer-size rows (default 1M, SpinningUp's) filled with syn
 is from step 1,000,000 on; then the run's own checkpoint writer (runlib.save_checkpoint) three
 times into a temporary folder, as every --checkpoint-every steps.
 
-    python scripts/checkpoint_cost.py                    # walker-walk's sizes, 1M rows
-    python scripts/checkpoint_cost.py --env cheetah-run --dir /scratch
+    python scripts/analysis/checkpoint_cost.py                    # walker-walk's sizes, 1M rows
+    python scripts/analysis/checkpoint_cost.py --env cheetah-run --dir /scratch
 
 Prints: the checkpoint's size; each write's wall time; the disk a run needs at its peak (while the
 third checkpoint is written, checkpoint.pt and checkpoint.prev.pt are both on disk beside the new
@@ -22,7 +22,7 @@ import sys
 import tempfile
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # scripts/analysis/ -> the repository
 sys.path.insert(0, ROOT)
 
 import numpy as np  # noqa: E402

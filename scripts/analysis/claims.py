@@ -1,10 +1,10 @@
 """The paper's reasons, tested (docs/claims.md): its Fig. 2 (delayed SAC), Fig. 3 (α 0.1 and 0.4)
 and Fig. 4 (the critic's Q-error), on our runs and on the authors' released final agents.
 
-    python scripts/claims.py qerror results/table1_100k results/fingerspin_legacy results/delayed_100k
-    python scripts/claims.py qerror-authors --plot docs/claims/qerror_authors.png --per-agent docs/claims/qerror_each.md
-    python scripts/claims.py delayed results/table1_100k results/fingerspin_legacy results/delayed_100k
-    python scripts/claims.py alpha results/table1_100k results/fingerspin_legacy results/alpha_100k
+    python scripts/analysis/claims.py qerror results/table1_100k results/fingerspin_legacy results/delayed_100k
+    python scripts/analysis/claims.py qerror-authors --plot docs/claims/qerror_authors.png --per-agent docs/claims/qerror_each.md
+    python scripts/analysis/claims.py delayed results/table1_100k results/fingerspin_legacy results/delayed_100k
+    python scripts/analysis/claims.py alpha results/table1_100k results/fingerspin_legacy results/alpha_100k
 
 Every subcommand writes markdown (--out FILE, default stdout). The statistics are those of the
 boards (scripts/board.py): Welch's t-test per cell, its 95% interval, and Holm's adjustment over
@@ -39,7 +39,7 @@ import sys
 import numpy as np
 from scipy import stats as sps
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # scripts/analysis/ -> the repository
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
