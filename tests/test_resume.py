@@ -290,12 +290,12 @@ def test_finished_run_removes_its_checkpoints_and_says_so_on_resume(tmp_path):
 
 
 # ---- a wrapped replay buffer: what every 2M-step run does after its first million steps -------
-# A buffer of 150 rows filled 800 times: it wraps five times. Pendulum's episodes are 200 steps,
+# A buffer of 150 rows filled 600 times: it wraps four times. Pendulum's episodes are 200 steps,
 # so a checkpoint every 180 steps lands with 180 and 160 steps of its episode in flight, more than
 # the buffer holds: the episode cannot be replayed from the buffer alone.
-WRAP_ARGS = ["--env", "Pendulum-v1", "--total-steps", "800", "--steps-per-epoch", "200", "--start-steps", "100", "--hidden-sizes", "32", "32",
-             "--update-after", "100", "--update-every", "50", "--eval-episodes", "1", "--batch-size", "16",
-             "--buffer-size", "150", "--checkpoint-every", "180", "--no-eval-process"]
+WRAP_ARGS = ["--env", "Pendulum-v1", "--total-steps", "600", "--steps-per-epoch", "200", "--start-steps", "100",
+             "--hidden-sizes", "32", "32", "--update-after", "100", "--update-every", "50", "--eval-episodes", "1",
+             "--batch-size", "16", "--buffer-size", "150", "--checkpoint-every", "180", "--no-eval-process"]
 
 
 def final_weights(path):

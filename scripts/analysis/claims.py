@@ -24,7 +24,8 @@ qerror-authors: each released agent (results/reference/authors_actors/ and autho
 Their difference separates "converges faster" from "is biased differently": a soft critic that
 is exact still has a paper's Q-error, the entropy bonus plus the return lost to sampling.
 
-delayed: Fig. 2, test return: delayed SAC − SAC, SARC − delayed SAC (and SARC − SAC) per task and step.
+delayed: Fig. 2, test return: delayed SAC − SAC and SARC − delayed SAC per task and step (SARC − SAC
+is the board's: docs/reproduction.md).
 
 alpha: Fig. 3, test return: SARC − SAC per (task, α); whether the gain changes with α (the one
 test stated before the runs: the gain at α 0.4 minus the gain at α 0.1, a t statistic per task
@@ -140,8 +141,7 @@ def qerror_runs(args):
 # ---- Fig. 2 and Fig. 3: test return ------------------------------------------------------------
 def delayed(args):
     groups = load_groups(args.logdirs, FIG4_TASKS, ["sac", "sarc", "sac_delayed"])
-    cs = contrasts(groups, [("sac_delayed", "sac"), ("sarc", "sac_delayed"), ("sarc", "sac")], "test_return",
-                   args.step)
+    cs = contrasts(groups, [("sac_delayed", "sac"), ("sarc", "sac_delayed")], "test_return", args.step)
     return contrast_table(Markdown(), "Fig. 2 on our runs: test return, mean ± std over seeds (n), differences of "
                           "means with their 95% Welch intervals, authors' physics", cs)
 
