@@ -192,6 +192,8 @@ fi
 if [[ -d $AL ]]; then
   python scripts/analysis/claims.py alpha $T $FL $AL --step 40000 100000 --plot $CL/alpha.png --out $CL/alpha.md
 fi
+# every test of the page under one Holm adjustment, beside each table's own
+python scripts/analysis/claims.py page $T $FL $DL $AL --authors-csv $CL/qerror_authors.csv --out $CL/page_holm.md
 # Put each table into its page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md, docs/claims.md and the appendix pages docs/appendix/), between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'
 import re

@@ -1,6 +1,7 @@
 """Tests of scripts/analysis/claims.py (docs/claims.md): the Q-error of an authors' released agent against
 the same agent rebuilt here with plain matrix products, and the statistics of the Fig. 2-4 tables
 against values computed by hand."""
+import argparse
 import os
 import sys
 from pathlib import Path
@@ -168,3 +169,46 @@ def test_alpha_subcommand_writes_its_three_tables_and_figure(tmp_path, capsys):
     assert gain_row.split("|")[2].strip().startswith("30.0 [")
     best = next(line for line in out.splitlines() if "0.4: " in line and "best" not in line)
     assert "0.4: 400.0 ± 1.0 (3)" in best and "0.4: 440.0 ± 1.0 (3)" in best and "| 40.0 [" in best
+
+
+def holm_by_hand(ps):
+    """The i-th smallest p times (m - i), made non-decreasing in that order, capped at 1."""
+    ps = np.asarray(ps, float)
+    order = np.argsort(ps)
+    out = np.empty(len(ps))
+    out[order] = np.minimum(1, np.maximum.accumulate(ps[order] * (len(ps) - np.arange(len(ps)))))
+    return list(out)
+
+
+def test_page_holm_adjusts_every_test_of_the_page_at_once(tmp_path, capsys):
+    """The page's family: the authors' 9 tests (from a per-agent CSV) and our runs' contrasts;
+    each row's page Holm p is Holm's over all of them, computed here from the rows' own p."""
+    import csv as csv_
+    agents = tmp_path / "agents.csv"
+    keys = ["task", "algo", "seed", "q_det", "mc_det", "q_error", "q_sto", "soft_mc", "mc_sto", "soft_q_error"]
+    with open(agents, "w", newline="") as f:
+        w = csv_.writer(f)
+        w.writerow(keys)
+        for task in claims.FIG4_TASKS:
+            for algo, k in (("sac", 1.0), ("sarc", 3.0)):
+                for seed in range(3):
+                    w.writerow([task, algo, seed, 0, 0, k * 100 + seed, 50 + k * 5 + seed, 40, 0, k * 10 + seed])
+    for exp, k in (("sac", 1.0), ("sarc", 2.0)):
+        for seed in range(3):
+            write_run(tmp_path / "runs", "walker-stand-legacyinertia", exp, seed, [100.0 * k + seed, 200.0 * k + seed],
+                      steps=[40000, 100000], q_error=[10.0 * k + seed, 20.0 * k + seed])
+    argv = ["page", str(tmp_path / "runs"), str(tmp_path / "missing"), "--authors-csv", str(agents)]
+    claims.main(argv)
+    out = capsys.readouterr()
+    assert "no " + str(tmp_path / "missing") in out.err
+    tests = claims.page_tests(argparse.Namespace(logdirs=argv[1:3], authors_csv=str(agents), step=[40000, 100000],
+                                                 qerror_step=[40000, 100000, 200000], gain_step=100000))
+    # their 9; our Q-error at 40k and 100k; Fig. 2 none (no delayed SAC); walker-stand is a Fig. 3 task too:
+    # SARC − SAC at α 0.2 and the best α, at 40k and 100k each
+    assert [t[0] for t in tests] == (["Fig. 4, their agents"] * 9 + ["Fig. 4, our runs"] * 2 + ["Fig. 3, SARC − SAC"] * 2
+                                     + ["Fig. 3, best α"] * 2)
+    ps = np.array([t[2] for t in tests])
+    m = len(ps)
+    assert [t[4] for t in tests] == pytest.approx(holm_by_hand(ps))
+    assert [t[3] for t in tests[:9]] == pytest.approx(holm_by_hand(ps[:9]))  # within its own table
+    assert f"Holm's p over all {m} at once" in out.out and out.out.count("\n| Fig.") == m

@@ -5,6 +5,8 @@ and Fig. 4 (the critic's Q-error), on our runs and on the authors' released fina
     python scripts/analysis/claims.py qerror-authors --plot docs/claims/qerror_authors.png --per-agent docs/claims/qerror_each.md
     python scripts/analysis/claims.py delayed results/table1_100k results/fingerspin_legacy results/delayed_100k
     python scripts/analysis/claims.py alpha results/table1_100k results/fingerspin_legacy results/alpha_100k
+    python scripts/analysis/claims.py page results/table1_100k results/fingerspin_legacy results/delayed_100k \
+        results/alpha_100k --authors-csv docs/claims/qerror_authors.csv
 
 Every subcommand writes markdown (--out FILE, default stdout). The statistics are those of the
 boards (scripts/board.py): Welch's t-test per cell, its 95% interval, and Holm's adjustment over
@@ -26,6 +28,8 @@ is exact still has a paper's Q-error, the entropy bonus plus the return lost to 
 
 delayed: Fig. 2, test return: delayed SAC − SAC and SARC − delayed SAC per task and step (SARC − SAC
 is the board's: docs/reproduction.md).
+
+page: Holm over every test of those tables at once (the page as one family), beside each table's own.
 
 alpha: Fig. 3, test return: SARC − SAC per (task, α); whether the gain changes with α (the one
 test stated before the runs: the gain at α 0.4 minus the gain at α 0.1, a t statistic per task
@@ -178,6 +182,27 @@ def stouffer(ts_dfs):
     return z, float(2 * sps.norm.sf(abs(z)))
 
 
+def best_alpha(groups, steps):
+    """Per task and step: (env, step, (α, values) of the best SAC, of the best SARC, Welch's p):
+    best = the highest mean over the α values run."""
+    out = []
+    for env in rundirs.envs_of(groups):
+        for step in steps:
+            best = {}
+            for algo in ("sac", "sarc"):
+                cands = {}
+                for a in ALPHAS:
+                    if (env, alpha_exp(algo, a)) in groups:
+                        v, _ = rundirs.values_at(groups[env, alpha_exp(algo, a)], "test_return", step)
+                        if len(v):
+                            cands[a] = v
+                if cands:
+                    best[algo] = max(cands.items(), key=lambda kv: kv[1].mean())
+            if len(best) == 2:
+                out.append((env, step, best["sac"], best["sarc"], stats.welch(best["sarc"][1], best["sac"][1])[1]))
+    return out
+
+
 def alpha(args):
     exps = [alpha_exp(algo, a) for algo in ("sac", "sarc") for a in ALPHAS]
     groups = load_groups(args.logdirs, FIG3_TASKS, exps)
@@ -205,27 +230,12 @@ def alpha(args):
                            f"(Welch-Satterthwaite df); {z_text} (the one test stated before the runs)",
                            ["Task", "gain(0.4) − gain(0.1) [95%]", "t", "df", "p"], rows))
     rows, ps = [], []
-    for env in rundirs.envs_of(groups):
-        for step in args.step:
-            best = {}
-            for algo in ("sac", "sarc"):
-                cands = {}
-                for a in ALPHAS:
-                    if (env, alpha_exp(algo, a)) in groups:
-                        v, _ = rundirs.values_at(groups[env, alpha_exp(algo, a)], "test_return", step)
-                        if len(v):
-                            cands[a] = v
-                if cands:
-                    best[algo] = max(cands.items(), key=lambda kv: kv[1].mean())
-            if len(best) < 2:
-                continue
-            (a_sac, v_sac), (a_sarc, v_sarc) = best["sac"], best["sarc"]
-            lo, hi = stats.welch_ci(v_sarc, v_sac)
-            p = stats.welch(v_sarc, v_sac)[1]
-            ps.append(p)
-            rows.append([rundirs.env_label(env), f"{step // 1000}k", f"{a_sac}: {mean_sd(v_sac)}",
-                         f"{a_sarc}: {mean_sd(v_sarc)}", f"{fmt_num(v_sarc.mean() - v_sac.mean())} {interval(lo, hi)}",
-                         fmt_p(p)])
+    for env, step, (a_sac, v_sac), (a_sarc, v_sarc), p in best_alpha(groups, args.step):
+        lo, hi = stats.welch_ci(v_sarc, v_sac)
+        ps.append(p)
+        rows.append([rundirs.env_label(env), f"{step // 1000}k", f"{a_sac}: {mean_sd(v_sac)}",
+                     f"{a_sarc}: {mean_sd(v_sarc)}", f"{fmt_num(v_sarc.mean() - v_sac.mean())} {interval(lo, hi)}",
+                     fmt_p(p)])
     for r, h in zip(rows, stats.holm(ps)):
         r.append(holm_text(h))
     parts.append(out.table(f"α tuned by hand: the best SAC over the α values run against the best SARC, per task "
@@ -234,6 +244,62 @@ def alpha(args):
                            ["Task", "step", "best SAC (α: mean ± std (n))", "best SARC", "SARC − SAC [95%]", "p",
                             "Holm p"], rows))
     return "\n\n".join(parts)
+
+
+# ---- Holm over the whole page ----------------------------------------------------------------------------
+def read_agents(path):
+    """The per-agent rows qerror-authors --csv wrote (numbers as float)."""
+    with open(path, newline="") as f:
+        return [{k: v if k in ("task", "algo") else float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def page(args):
+    """Every test of docs/claims.md's tables, each with its table's Holm p and Holm's p over all of
+    them: which verdicts hold when the page is one family."""
+    flat = page_tests(args)
+    n = int(np.isfinite([t[4] for t in flat]).sum())
+    rows, changed = [], []
+    for name, test, p, h, ph in flat:
+        if np.isfinite(h) and (h < LEVEL) != (ph < LEVEL):
+            changed.append(f"{name}, {test}")
+        rows.append([name, test, fmt_p(p), holm_text(h), holm_text(ph)])
+    below = int(sum(np.isfinite(t[4]) and t[4] < LEVEL for t in flat))
+    per_table = int(sum(np.isfinite(t[3]) and t[3] < LEVEL for t in flat))
+    return Markdown().table(
+        f"Holm over the page: every test of the tables above ({n}), with its table's Holm p and Holm's p over all "
+        f"{n} at once; {below} below {LEVEL} over the page, {per_table} per table; verdicts that change: "
+        f"{'; '.join(changed) if changed else 'none'}",
+        ["Figure", "test", "p", "Holm p (its table)", "Holm p (the page)"], rows)
+
+
+def page_tests(args):
+    """[(figure, test, p, Holm p within its table, Holm p over the page)] for page()."""
+    logdirs = [d for d in args.logdirs if os.path.isdir(d)]
+    for d in sorted(set(args.logdirs) - set(logdirs)):
+        print(f"claims.py page: no {d} (its study is not run yet): its tests are not on the page", file=sys.stderr)
+    families = []  # (name, [(test, p)])
+    agents = read_agents(args.authors_csv)
+    families.append(("Fig. 4, their agents", [(f"{rundirs.env_label(t)}: {lab}", p)
+                                              for t, lab, _, _, _, p in authors_tests(agents)]))
+
+    def named(cs):
+        return [(f"{rundirs.env_label(c['env'])} {c['step'] // 1000}k: {rundirs.exp_label(c['a'])} vs "
+                 f"{rundirs.exp_label(c['b'])}", c["p"]) for c in cs]
+    g4 = load_groups(logdirs, FIG4_TASKS, ["sac", "sarc", "sac_delayed"])
+    families.append(("Fig. 4, our runs", named(contrasts(g4, [("sarc", "sac"), ("sac_delayed", "sac")], "q_error",
+                                                         args.qerror_step, log=True))))
+    families.append(("Fig. 2", named(contrasts(g4, [("sac_delayed", "sac"), ("sarc", "sac_delayed")], "test_return",
+                                               args.step))))
+    g3 = load_groups(logdirs, FIG3_TASKS, [alpha_exp(algo, a) for algo in ("sac", "sarc") for a in ALPHAS])
+    families.append(("Fig. 3, SARC − SAC", named(contrasts(g3, [(alpha_exp("sarc", a), alpha_exp("sac", a))
+                                                                for a in ALPHAS], "test_return", args.step))))
+    tds = [g[1:3] for env in rundirs.envs_of(g3) if (g := gain_change(g3, env, args.gain_step)) is not None]
+    families.append(("Fig. 3, gain change", [("Stouffer over the tasks", stouffer(tds)[1])] if tds else []))
+    families.append(("Fig. 3, best α", [(f"{rundirs.env_label(env)} {step // 1000}k: SARC α {bs[0]} vs SAC α {ba[0]}", p)
+                                       for env, step, ba, bs, p in best_alpha(g3, args.step)]))
+    flat = [(name, test, p, h) for name, tests in families
+            for (test, p), h in zip(tests, stats.holm([p for _, p in tests]))]
+    return [(*t, ph) for t, ph in zip(flat, stats.holm([t[2] for t in flat]))]
 
 
 # ---- Fig. 4 on the authors' final agents -----------------------------------------------------------
@@ -339,32 +405,36 @@ def authors_rows(folder, tasks, episodes, env_seed, jobs):
     return [dict(r, **m) for r, m in zip(rows, res)]
 
 
-def qerror_authors(args):
-    rows = authors_rows(args.reference, args.tasks, args.episodes, args.env_seed, args.jobs)
-    out, tests = Markdown(), []
-    by = {}
+def authors_tests(rows):
+    """SARC against SAC per task and measure on the agents' rows: (task, label, log, SARC's values,
+    SAC's, Welch's p (of log10 values where log))."""
+    by, out = {}, []
     for r in rows:
         by.setdefault(r["task"], {}).setdefault(r["algo"], []).append(r)
     measures = [("q_error", "paper's Q-error", True), ("soft_q_error", "soft Q-error", True),
                 ("gap_soft", "Q − soft MC", False)]
-    for r in rows:
-        r["gap_soft"] = r["q_sto"] - r["soft_mc"]
-    table_rows = []
-    for task in [t for t in FIG4_TASKS if t in by]:
-        if not {"sac", "sarc"} <= set(by[task]):
-            continue
+    for task in [t for t in FIG4_TASKS if t in by and {"sac", "sarc"} <= set(by[t])]:
         for key, label, log in measures:
-            a = np.array([r[key] for r in by[task]["sarc"]])
-            b = np.array([r[key] for r in by[task]["sac"]])
-            x, y = (np.log10(a), np.log10(b)) if log else (a, b)
-            lo, hi = stats.welch_ci(x, y)
-            d = x.mean() - y.mean()
-            tests.append(stats.welch(x, y)[1])
-            if log:
-                sides, eff = [stats_geo(a), stats_geo(b)], f"{10 ** d:.2g}× [{10 ** lo:.2g}, {10 ** hi:.2g}]"
-            else:
-                sides, eff = [mean_sd(a), mean_sd(b)], f"{fmt_num(d)} {interval(lo, hi)}"
-            table_rows.append([rundirs.env_label(task), label, *sides, eff, fmt_p(tests[-1])])
+            a, b = (np.array([r["q_sto"] - r["soft_mc"] if key == "gap_soft" else r[key] for r in by[task][algo]])
+                    for algo in ("sarc", "sac"))
+            out.append((task, label, log, a, b, stats.welch(*((np.log10(a), np.log10(b)) if log else (a, b)))[1]))
+    return out
+
+
+def qerror_authors(args):
+    rows = authors_rows(args.reference, args.tasks, args.episodes, args.env_seed, args.jobs)
+    out, tests = Markdown(), []
+    table_rows = []
+    for task, label, log, a, b, p in authors_tests(rows):
+        x, y = (np.log10(a), np.log10(b)) if log else (a, b)
+        lo, hi = stats.welch_ci(x, y)
+        d = x.mean() - y.mean()
+        tests.append(p)
+        if log:
+            sides, eff = [stats_geo(a), stats_geo(b)], f"{10 ** d:.2g}× [{10 ** lo:.2g}, {10 ** hi:.2g}]"
+        else:
+            sides, eff = [mean_sd(a), mean_sd(b)], f"{fmt_num(d)} {interval(lo, hi)}"
+        table_rows.append([rundirs.env_label(task), label, *sides, eff, fmt_p(tests[-1])])
     for row, h in zip(table_rows, stats.holm(tests)):
         row.append(holm_text(h))
     how = (f"{args.episodes} episodes per agent and measure, env seed {args.env_seed}, authors' physics (MuJoCo < "
@@ -470,6 +540,13 @@ def main(argv=None):
         if name == "alpha":
             s.add_argument("--gain-step", type=int, default=100000, help="step of the gain-change test (stated: 100k)")
             s.add_argument("--plot", help="draw the per-(task, α) curves here (.png)")
+    s = sub.add_parser("page", help="Holm over every test of the page at once")
+    s.add_argument("logdirs", nargs="+", help="the folders of every study on the page (missing ones: not run yet)")
+    s.add_argument("--authors-csv", required=True, help="the per-agent numbers qerror-authors --csv wrote")
+    s.add_argument("--step", type=int, nargs="+", default=[40000, 100000], help="Figs. 2 and 3's steps")
+    s.add_argument("--qerror-step", type=int, nargs="+", default=[40000, 100000, 200000], help="Fig. 4's steps")
+    s.add_argument("--gain-step", type=int, default=100000, help="step of the gain-change test")
+    s.add_argument("--out", help="write the table here (default: stdout)")
     s = sub.add_parser("qerror-authors", help="Fig. 4's end point on the authors' released agents")
     s.add_argument("--reference", default=REFERENCE, help="folder with authors_actors/ and authors_critics/")
     s.add_argument("--tasks", nargs="+", default=FIG4_TASKS, choices=FIG4_TASKS)
@@ -483,7 +560,8 @@ def main(argv=None):
     args = p.parse_args(argv)
     if getattr(args, "episodes", 1) < 1 or getattr(args, "jobs", 1) < 1:
         p.error("--episodes and --jobs must be at least 1")
-    text = {"qerror": qerror_runs, "delayed": delayed, "alpha": alpha, "qerror-authors": qerror_authors}[args.cmd](args)
+    text = {"qerror": qerror_runs, "delayed": delayed, "alpha": alpha, "qerror-authors": qerror_authors,
+            "page": page}[args.cmd](args)
     if args.cmd == "alpha" and args.plot:
         exps = [alpha_exp(algo, a) for algo in ("sac", "sarc") for a in ALPHAS]
         draw_alpha(load_groups(args.logdirs, FIG3_TASKS, exps), args.plot, max(args.step))
