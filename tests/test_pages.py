@@ -198,3 +198,8 @@ def test_prose_words_counts_as_its_docstring_says():
 def test_results_page_is_at_most_3000_prose_words(page):
     """docs/design.md is a reference and may be longer; every other page reads in a few minutes."""
     assert prose_words(page.read_text()) <= MAX_PROSE_WORDS
+
+
+def test_readme_is_at_most_200_lines():
+    """The README is a first screen and an index: what SARC is, two commands, what was found, where."""
+    assert len((ROOT / "README.md").read_text().splitlines()) <= 200
