@@ -74,23 +74,29 @@ def command(script, logdir, *extra):
     return [sys.executable, os.path.join(ROOT, script), "--logdir", logdir, *ARGS, *extra]
 
 
+def final_weights(run_dir):
+    """{name: tensor} of the run's final_model.pt (actor and critics)."""
+    sys.path.insert(0, ROOT)
+    import runlib
+    state = runlib.safe_load(os.path.join(run_dir, "final_model.pt"))
+    return {f"{m}.{k}": v for m in ("actor", "qf") for k, v in state[m].items()}
+
+
+def same_weights(a, b):
+    import torch
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
 def outcome(run_dir):
     """(progress.csv rows without wall-clock columns, {name: final weight tensor})."""
     import csv
-    import torch
-    sys.path.insert(0, ROOT)
-    import runlib
     with open(os.path.join(run_dir, "progress.csv"), newline="") as f:
         rows = [{k: v for k, v in r.items() if k not in WALL_CLOCK} for r in csv.DictReader(f)]
-    state = runlib.safe_load(os.path.join(run_dir, "final_model.pt"))
-    weights = {f"{m}.{k}": v for m in ("actor", "qf") for k, v in state[m].items()}
-    return rows, weights, torch
+    return rows, final_weights(run_dir)
 
 
 def same(a, b):
-    rows_a, w_a, torch = a
-    rows_b, w_b, _ = b
-    return rows_a == rows_b and w_a.keys() == w_b.keys() and all(torch.equal(w_a[k], w_b[k]) for k in w_a)
+    return a[0] == b[0] and same_weights(a[1], b[1])
 
 
 def reference(script, work):

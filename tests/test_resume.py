@@ -9,6 +9,7 @@ import time
 import pytest
 import torch
 
+import kill_anywhere as ka
 import runlib
 import sac
 import sarc
@@ -298,11 +299,6 @@ WRAP_ARGS = ["--env", "Pendulum-v1", "--total-steps", "600", "--steps-per-epoch"
              "--batch-size", "16", "--buffer-size", "150", "--checkpoint-every", "180", "--no-eval-process"]
 
 
-def final_weights(path):
-    state = runlib.safe_load(os.path.join(path, "final_model.pt"))
-    return {f"{m}.{k}": v for m in ("actor", "qf") for k, v in state[m].items()}
-
-
 @pytest.mark.parametrize("script", ["sac.py", "sarc.py", "td3.py", "ddpg.py"])
 def test_wrapped_buffer_kill_9_then_resume_equals_uninterrupted(tmp_path, script):
     algo = script[:-3]
@@ -319,8 +315,7 @@ def test_wrapped_buffer_kill_9_then_resume_equals_uninterrupted(tmp_path, script
     p = run_script(script, tmp_path / "cut", *WRAP_ARGS, "--resume")
     assert "could not replay" not in p.stderr
     assert read_progress(cut) == read_progress(full)
-    a, b = final_weights(cut), final_weights(full)
-    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert ka.same_weights(ka.final_weights(cut), ka.final_weights(full))
 
 
 # ---- kill -9 at any moment: one kill in each window that timing alone would rarely hit ----------
@@ -330,7 +325,6 @@ def test_kill_9_in_a_checkpoint_write_an_evaluation_and_the_final_write_then_res
     child evaluates the first epoch (its row not yet written), and inside final_model.pt's write;
     each time the rule (the same command plus --resume) ends the run with the uninterrupted
     run's progress.csv and final weights."""
-    import kill_anywhere as ka
     ref, wall = ka.reference("sac.py", str(tmp_path))
     for i, moment in enumerate(ka.moments(3, wall)):
         r = ka.kill_and_recover("sac.py", str(tmp_path), i, moment)
