@@ -39,6 +39,23 @@ def welch_ci(a, b, conf=0.95):
     return float(d - half), float(d + half)
 
 
+def diff_of_diffs(a, b, c, d, conf=0.95):
+    """(mean(a) - mean(b)) - (mean(c) - mean(d)), four independent groups: (difference, lo, hi,
+    t, df, two-sided p), the standard error from the four sample variances and the Student
+    quantile at Welch-Satterthwaite's degrees of freedom (welch_ci's interval, for four groups).
+    NaNs where a group has fewer than 2 values or all four have zero variance."""
+    groups = [np.asarray(g, float) for g in (a, b, c, d)]
+    diff = (groups[0].mean() - groups[1].mean()) - (groups[2].mean() - groups[3].mean())
+    if min(len(g) for g in groups) < 2 or all(g.std() == 0 for g in groups):
+        return float(diff), *[float("nan")] * 5
+    parts = [g.var(ddof=1) / len(g) for g in groups]
+    se = np.sqrt(sum(parts))
+    df = sum(parts) ** 2 / sum(v ** 2 / (len(g) - 1) for v, g in zip(parts, groups))
+    half = _stats.t.ppf(0.5 + conf / 2, df) * se
+    t = diff / se
+    return float(diff), float(diff - half), float(diff + half), float(t), float(df), float(2 * _stats.t.sf(abs(t), df))
+
+
 def spread(a, b):
     """The Brown-Forsythe test of equal spread (Levene's test on the absolute deviations from each
     group's median): (W, p); NaNs when a group has fewer than 2 values or both have zero variance."""

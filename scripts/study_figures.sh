@@ -53,6 +53,14 @@ if [[ -d results/fingerspin_legacy ]]; then
   python scripts/table.py results/fingerspin results/fingerspin_legacy --metric qf_values --step 100000 200000 \
       --reference $REF --against sac sarc --out $OUT/fingerspin_legacy_mean_q.md
 fi
+# the tests docs/results.md and its appendix quote outside the tables above
+python scripts/analysis/results_tests.py ablations $M --variants sarc_kink0 sac_push2 --out $OUT/ablations.md
+python scripts/analysis/results_tests.py power --n 5 --d 1 2 --out $OUT/power.md
+python scripts/analysis/results_tests.py physics results/table1_100k $M --out $OUT/physics.md
+python scripts/analysis/results_tests.py ours-theirs $M:walker-stand $M:cheetah-run results/fingerspin:finger-spin \
+    results/fingerspin_legacy:finger-spin-legacyinertia --out $OUT/ours_theirs.md
+python scripts/analysis/results_tests.py seeds results/fingerspin_legacy results/fingerspin --exp sarc --out $OUT/fingerspin_seeds.md
+python scripts/analysis/results_tests.py dod results/autotune6 results/autotune --task cheetah-run --out $OUT/autotune_dod.md
 # docs/reproduction.md: Table 1 at 100k steps on the authors' physics, against their runs
 RP=docs/reproduction
 T=results/table1_100k

@@ -203,3 +203,23 @@ def test_results_page_is_at_most_3000_prose_words(page):
 def test_readme_is_at_most_200_lines():
     """The README is a first screen and an index: what SARC is, two commands, what was found, where."""
     assert len((ROOT / "README.md").read_text().splitlines()) <= 200
+
+
+def readme_first_screen_order(text):
+    """Where the README's first screen says, in turn: what SARC is (the retrospective term and what
+    it is for), the two commands, the headline finding, the kink paragraph; the first occurrence of
+    each, in characters from the start (-1: absent)."""
+    marks = [r"the \*retrospective\* term .*?\|Q − Q_prev\|", r"    pip install -r requirements\.txt\n    python sarc\.py ",
+             r"\*\*What we found\*\*", r"\*\*The kink\.\*\*"]
+    return [m.start() if (m := re.search(p, text, flags=re.S)) else -1 for p in marks]
+
+
+def test_readme_first_screen_says_what_sarc_is_then_two_commands_then_the_finding_then_the_kink():
+    text = (ROOT / "README.md").read_text()
+    where = readme_first_screen_order(text)
+    assert -1 not in where and where == sorted(where), where
+    assert where[-1] < len("\n".join(text.splitlines()[:40]))  # all on the first 40 lines
+    purpose = text[where[0]:where[1]]
+    assert "pulls the critic" in purpose and "converge faster" in purpose  # what the term is for
+    swapped = text.replace("**What we found**", "@@").replace("**The kink.**", "**What we found**").replace("@@", "**The kink.**")
+    assert readme_first_screen_order(swapped) != sorted(readme_first_screen_order(swapped))  # the check can fail

@@ -168,11 +168,8 @@ def gain_change(groups, env, step, lo_a="0.1", hi_a="0.4"):
             if len(v) < 2:
                 return None
             cells[algo, a] = v
-    d = (cells["sarc", hi_a].mean() - cells["sac", hi_a].mean()) - (cells["sarc", lo_a].mean() - cells["sac", lo_a].mean())
-    parts = [v.var(ddof=1) / len(v) for v in cells.values()]
-    se = np.sqrt(sum(parts))
-    df = sum(parts) ** 2 / sum(p ** 2 / (len(v) - 1) for p, v in zip(parts, cells.values()))
-    return float(d), float(d / se), float(df), float(se)
+    d, lo, hi, t, df, _ = stats.diff_of_diffs(cells["sarc", hi_a], cells["sac", hi_a], cells["sarc", lo_a], cells["sac", lo_a])
+    return d, t, df, (hi - lo) / (2 * sps.t.ppf(0.975, df))  # the interval's half-width over its quantile: the se
 
 
 def stouffer(ts_dfs):
