@@ -1,7 +1,7 @@
 """Training throughput of sac.py, sarc.py, td3.py, ddpg.py against Stable-Baselines3's SAC and TD3.
 
     pip install -r requirements-bench.txt      # stable-baselines3, torch kept at the pinned build
-    python scripts/bench.py                    # about 11 minutes on a quiet 2-core machine
+    python scripts/bench.py                    # 11 to 26 minutes on a quiet 2-core machine (docs/speed.md)
     python scripts/bench.py --quick            # about 1 minute: one repeat, short runs, no eval part
     git worktree add /tmp/base HEAD~3 && python scripts/bench.py --baseline /tmp/base   # before/after
 
