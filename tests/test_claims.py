@@ -171,6 +171,18 @@ def test_alpha_subcommand_writes_its_three_tables_and_figure(tmp_path, capsys):
     assert "0.4: 400.0 ± 1.0 (3)" in best and "0.4: 440.0 ± 1.0 (3)" in best and "| 40.0 [" in best
 
 
+
+def test_best_alpha_passes_over_a_cell_of_one_seed(tmp_path):
+    """A sweep in progress: SARC at α 0.1 has one seed, far above the rest; the best SARC is the
+    α 0.2 cell of three seeds, which has a test."""
+    env = "walker-stand-legacyinertia"
+    for exp, vals in (("sac", [100.0, 110.0, 120.0]), ("sarc", [500.0, 510.0, 520.0]), ("sarc_alpha0.1", [9999.0])):
+        for seed, v in enumerate(vals):
+            write_run(tmp_path, env, exp, seed, [v], steps=[100000])
+    groups = rundirs.group_runs(rundirs.load_runs([tmp_path]))
+    [(_, _, (a_sac, _), (a_sarc, v_sarc), p)] = claims.best_alpha(groups, [100000])
+    assert (a_sac, a_sarc) == ("0.2", "0.2") and list(v_sarc) == [500.0, 510.0, 520.0] and np.isfinite(p)
+
 def holm_by_hand(ps):
     """The i-th smallest p times (m - i), made non-decreasing in that order, capped at 1."""
     ps = np.asarray(ps, float)

@@ -181,7 +181,8 @@ def stouffer(ts_dfs):
 
 def best_alpha(groups, steps):
     """Per task and step: (env, step, (α, values) of the best SAC, of the best SARC, Welch's p):
-    best = the highest mean over the α values run."""
+    best = the highest mean over the α values run with at least 2 seeds there (a cell of one seed
+    has no test, and its one value would win or lose by its luck alone)."""
     out = []
     for env in rundirs.envs_of(groups):
         for step in steps:
@@ -191,7 +192,7 @@ def best_alpha(groups, steps):
                 for a in ALPHAS:
                     if (env, alpha_exp(algo, a)) in groups:
                         v, _ = rundirs.values_at(groups[env, alpha_exp(algo, a)], "test_return", step)
-                        if len(v):
+                        if len(v) >= 2:
                             cands[a] = v
                 if cands:
                     best[algo] = max(cands.items(), key=lambda kv: kv[1].mean())
@@ -236,8 +237,8 @@ def alpha(args):
     for r, h in zip(rows, stats.holm(ps)):
         r.append(holm_text(h))
     parts.append(out.table(f"α tuned by hand: the best SAC over the α values run against the best SARC, per task "
-                           f"(best: the highest mean at that step, chosen on the same runs, so both sides are "
-                           f"optimistic); Holm over the table's {int(np.isfinite(ps).sum())} tests",
+                           f"(best: the highest mean at that step among the α cells with 2 or more seeds, chosen on "
+                           f"the same runs, so both sides are optimistic); Holm over the table's {int(np.isfinite(ps).sum())} tests",
                            ["Task", "step", "best SAC (α: mean ± std (n))", "best SARC", "SARC − SAC [95%]", "p",
                             "Holm p"], rows))
     return "\n\n".join(parts)
