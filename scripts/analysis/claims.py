@@ -497,7 +497,7 @@ def finish(fig, title, path, dpi):
 
 # ---- Fig. 3's figure: one panel per (task, α), SAC and SARC ------------------------------------------
 def draw_alpha(groups, path, max_step=None):
-    from plot import COLORS as colours, plt
+    from plot import COLORS as colours, plt, steps_formatter
     envs_ = rundirs.envs_of(groups)
     fig, axes = plt.subplots(len(envs_), len(ALPHAS), figsize=(3.4 * len(ALPHAS), 2.6 * len(envs_)), squeeze=False)
     for i, env in enumerate(envs_):
@@ -515,9 +515,15 @@ def draw_alpha(groups, path, max_step=None):
                 ax.fill_between(steps, m - s, m + s, color=colours[algo], alpha=0.2, lw=0)
                 lim = [min(lim[0], np.min(m - s)), max(lim[1], np.max(m + s))]
             ax.set_title(f"{rundirs.env_label(env)}, α = {a}", fontsize=9)
-            ax.legend(fontsize=7, loc="upper left")
+            if ax.lines:
+                ax.legend(fontsize=7, loc="upper left")
+                ax.xaxis.set_major_formatter(steps_formatter(max_step or 100000))
+            else:  # a cell the sweep has not reached: said, not drawn as an empty axis
+                ax.text(0.5, 0.5, "not run yet", ha="center", va="center", transform=ax.transAxes, color="0.4")
+                ax.set_xticks([])
+                ax.set_yticks([])
         for ax in axes[i]:
-            if np.isfinite(lim[0]):
+            if np.isfinite(lim[0]) and ax.lines:
                 ax.set_ylim(lim[0], lim[1])  # one y range per task: the α panels read side by side
     for ax in axes[-1]:
         ax.set_xlabel("environment steps")
