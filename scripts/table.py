@@ -92,6 +92,14 @@ def cell_text(c):
     return f"{mean_std_text(c)} ({c.n})"
 
 
+def mean_sd(v, digits=None):
+    """mean ± sample std (n) of an array of values; one value: itself (1)."""
+    v = np.asarray(v, float)
+    if len(v) == 1:
+        return f"{fmt_num(v[0], digits)} (1)"
+    return f"{fmt_num(v.mean(), digits)} ± {fmt_num(v.std(ddof=1), digits)} ({len(v)})"
+
+
 def fmt_p(p):
     if not np.isfinite(p):
         return "–"

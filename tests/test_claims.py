@@ -138,12 +138,13 @@ def test_gain_change_and_stouffer_against_hand(tmp_path):
         for seed, v in enumerate(vals):
             write_run(tmp_path, env, exp, seed, [v], steps=[100000])
     groups = rundirs.group_runs(rundirs.load_runs([tmp_path]))
-    d, t, df, se = claims.gain_change(groups, env, 100000)
+    d, lo, hi, t, df, p = claims.gain_change(groups, env, 100000)
     m = {k: np.mean(v) for k, v in cells.items()}
     var = {k: np.var(v, ddof=1) / len(v) for k, v in cells.items()}
     assert d == pytest.approx((m["sarc_alpha0.4"] - m["sac_alpha0.4"]) - (m["sarc_alpha0.1"] - m["sac_alpha0.1"]))
-    assert se == pytest.approx(np.sqrt(sum(var.values())))
-    assert t == pytest.approx(d / se)
+    se = np.sqrt(sum(var.values()))
+    assert (lo, hi) == pytest.approx((d - sps.t.ppf(0.975, df) * se, d + sps.t.ppf(0.975, df) * se))
+    assert t == pytest.approx(d / se) and p == pytest.approx(2 * sps.t.sf(abs(d / se), df))
     assert df == pytest.approx(sum(var.values()) ** 2 / sum(var[k] ** 2 / (len(cells[k]) - 1) for k in cells))
     z, p = claims.stouffer([(2.0, 4.0), (-0.5, 9.0)])
     z1, z2 = sps.norm.isf(sps.t.sf(2.0, 4.0)), -sps.norm.isf(sps.t.cdf(-0.5, 9.0))
@@ -171,7 +172,6 @@ def test_alpha_subcommand_writes_its_three_tables_and_figure(tmp_path, capsys):
     assert "0.4: 400.0 ± 1.0 (3)" in best and "0.4: 440.0 ± 1.0 (3)" in best and "| 40.0 [" in best
 
 
-
 def test_best_alpha_passes_over_a_cell_of_one_seed(tmp_path):
     """A sweep in progress: SARC at α 0.1 has one seed, far above the rest; the best SARC is the
     α 0.2 cell of three seeds, which has a test."""
@@ -182,6 +182,7 @@ def test_best_alpha_passes_over_a_cell_of_one_seed(tmp_path):
     groups = rundirs.group_runs(rundirs.load_runs([tmp_path]))
     [(_, _, (a_sac, _), (a_sarc, v_sarc), p)] = claims.best_alpha(groups, [100000])
     assert (a_sac, a_sarc) == ("0.2", "0.2") and list(v_sarc) == [500.0, 510.0, 520.0] and np.isfinite(p)
+
 
 def holm_by_hand(ps):
     """The i-th smallest p times (m - i), made non-decreasing in that order, capped at 1."""

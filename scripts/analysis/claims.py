@@ -50,7 +50,7 @@ sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 import runs as rundirs  # noqa: E402
 import stats  # noqa: E402
-from table import Markdown, emit, fmt_num, fmt_p  # noqa: E402
+from table import Markdown, emit, fmt_num, fmt_p, mean_sd  # noqa: E402
 
 REFERENCE = os.path.join(ROOT, "results", "reference")
 FIG4_TASKS = ["walker-stand", "finger-spin", "cheetah-run"]  # the paper's Fig. 2 and Fig. 4 tasks
@@ -83,14 +83,6 @@ def contrasts(groups, pairs, metric, steps, log=False):
     for c, h in zip(out, stats.holm([c["p"] for c in out])):
         c["holm"] = h
     return out
-
-
-def mean_sd(v, digits=None):
-    """mean ± sample std (n); one seed: its value (1)."""
-    v = np.asarray(v, float)
-    if len(v) == 1:
-        return f"{fmt_num(v[0], digits)} (1)"
-    return f"{fmt_num(v.mean(), digits)} ± {fmt_num(v.std(ddof=1), digits)} ({len(v)})"
 
 
 def holm_text(h):
@@ -155,9 +147,9 @@ def alpha_exp(algo, a):
 
 
 def gain_change(groups, env, step, lo_a="0.1", hi_a="0.4"):
-    """(gain at hi_a − gain at lo_a, t, df) for one task: the difference of two SARC − SAC
-    differences of means, its standard error from the four cells' sample variances and
-    Welch-Satterthwaite's degrees of freedom; None when a cell is missing or has < 2 seeds."""
+    """(gain at hi_a − gain at lo_a, its 95% interval lo and hi, t, df, p) for one task: the
+    difference of two SARC − SAC differences of means (stats.diff_of_diffs: the four cells' sample
+    variances, Welch-Satterthwaite's degrees of freedom); None when a cell is missing or has < 2 seeds."""
     cells = {}
     for algo in ("sarc", "sac"):
         for a in (lo_a, hi_a):
@@ -168,8 +160,7 @@ def gain_change(groups, env, step, lo_a="0.1", hi_a="0.4"):
             if len(v) < 2:
                 return None
             cells[algo, a] = v
-    d, lo, hi, t, df, _ = stats.diff_of_diffs(cells["sarc", hi_a], cells["sac", hi_a], cells["sarc", lo_a], cells["sac", lo_a])
-    return d, t, df, (hi - lo) / (2 * sps.t.ppf(0.975, df))  # the interval's half-width over its quantile: the se
+    return stats.diff_of_diffs(cells["sarc", hi_a], cells["sac", hi_a], cells["sarc", lo_a], cells["sac", lo_a])
 
 
 def stouffer(ts_dfs):
@@ -214,10 +205,8 @@ def alpha(args):
         if g is None:
             rows.append([rundirs.env_label(env), "–", "–", "–", "–"])
             continue
-        d, t, df, se = g
-        half = sps.t.ppf(0.975, df) * se
-        rows.append([rundirs.env_label(env), f"{fmt_num(d)} {interval(d - half, d + half)}", f"{t:.2f}", f"{df:.1f}",
-                     fmt_p(float(2 * sps.t.sf(abs(t), df)))])
+        d, lo, hi, t, df, p = g
+        rows.append([rundirs.env_label(env), f"{fmt_num(d)} {interval(lo, hi)}", f"{t:.2f}", f"{df:.1f}", fmt_p(p)])
         tds.append((t, df))
     z_text = "no task has all four cells"
     if tds:
@@ -291,7 +280,7 @@ def page_tests(args):
     g3 = load_groups(logdirs, FIG3_TASKS, [alpha_exp(algo, a) for algo in ("sac", "sarc") for a in ALPHAS])
     families.append(("Fig. 3, SARC − SAC", named(contrasts(g3, [(alpha_exp("sarc", a), alpha_exp("sac", a))
                                                                 for a in ALPHAS], "test_return", args.step))))
-    tds = [g[1:3] for env in rundirs.envs_of(g3) if (g := gain_change(g3, env, args.gain_step)) is not None]
+    tds = [g[3:5] for env in rundirs.envs_of(g3) if (g := gain_change(g3, env, args.gain_step)) is not None]
     families.append(("Fig. 3, gain change", [("Stouffer over the tasks", stouffer(tds)[1])] if tds else []))
     families.append(("Fig. 3, best α", [(f"{rundirs.env_label(env)} {step // 1000}k: SARC α {bs[0]} vs SAC α {ba[0]}", p)
                                        for env, step, ba, bs, p in best_alpha(g3, args.step)]))

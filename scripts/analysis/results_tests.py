@@ -32,19 +32,15 @@ sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 import runs as rundirs  # noqa: E402
 import stats  # noqa: E402
-from table import Markdown, emit, fmt_num, fmt_p  # noqa: E402
+from table import Markdown, emit, fmt_num, fmt_p, mean_sd  # noqa: E402
 
 REFERENCE = os.path.join("results", "reference", "authors_curves.csv")
 LEGACY = "-legacyinertia"  # the authors' physics (envs.LEGACY_INERTIA)
 
 
-def values(folder, task, exp, step, metric="test_return"):
-    """The metric at step of every run of exp on task in folder (seed order)."""
-    return rundirs.values_at(rundirs.load_runs([folder], envs=[task], exps=[exp]), metric, step)[0]
-
-
-def mean_sd(v):
-    return f"{fmt_num(v.mean())} ± {fmt_num(v.std(ddof=1))} ({len(v)})" if len(v) > 1 else "–"
+def values(folder, task, exp, step):
+    """The test return at step of every run of exp on task in folder (seed order)."""
+    return rundirs.values_at(rundirs.load_runs([folder], envs=[task], exps=[exp]), "test_return", step)[0]
 
 
 def welch_row(a, b):
@@ -97,11 +93,11 @@ def ours_theirs(args):
         if not task:
             raise SystemExit(f"results_tests.py: '{spec}' is not FOLDER:TASK")
         for algo in args.algos:
+            ours = rundirs.load_runs([folder], envs=[task], exps=[algo])
+            theirs = rundirs.load_reference(args.reference, envs=[rundirs.reference_task(task)], exps=[algo])
             for metric in args.metrics:
                 for step in args.step:
-                    a = values(folder, task, algo, step, metric)
-                    b = rundirs.values_at(rundirs.load_reference(args.reference, envs=[rundirs.reference_task(task)],
-                                                                 exps=[algo]), metric, step)[0]
+                    a, b = rundirs.values_at(ours, metric, step)[0], rundirs.values_at(theirs, metric, step)[0]
                     if len(a) and len(b):
                         rows.append([task, rundirs.exp_label(algo), metric, f"{step // 1000}k", mean_sd(a), mean_sd(b),
                                      *welch_row(a, b)])
