@@ -172,6 +172,21 @@ def test_alpha_subcommand_writes_its_three_tables_and_figure(tmp_path, capsys):
     assert "0.4: 400.0 ± 1.0 (3)" in best and "0.4: 440.0 ± 1.0 (3)" in best and "| 40.0 [" in best
 
 
+def test_alpha_figure_draws_each_seed_and_stays_within_the_runs(tmp_path):
+    """SAC at α 0.1 with one learning seed of four: its panel has a thin line per seed and a mean
+    line, and its y range starts at the runs' lowest value (0), not where a ± 1 std band would
+    reach (mean − std < 0)."""
+    env = "finger-spin-legacyinertia"
+    for seed, final in enumerate((0.0, 0.0, 0.0, 800.0)):
+        write_run(tmp_path, env, "sac_alpha0.1", seed, [0.0, final], steps=[50000, 100000])
+    groups = rundirs.group_runs(rundirs.load_runs([tmp_path]))
+    fig = claims.draw_alpha(groups, str(tmp_path / "alpha.png"), 100000)
+    ax = fig.axes[0]
+    assert len(ax.lines) == 4 + 1
+    assert sorted(line.get_ydata()[-1] for line in ax.lines) == [0.0, 0.0, 0.0, 200.0, 800.0]
+    assert ax.get_ylim()[0] >= 0.0 - 0.1 * 800.0  # matplotlib's 5% margin, not 200 − 400 = −200
+
+
 def test_best_alpha_passes_over_a_cell_of_one_seed(tmp_path):
     """A sweep in progress: SARC at α 0.1 has one seed, far above the rest; the best SARC is the
     α 0.2 cell of three seeds, which has a test."""

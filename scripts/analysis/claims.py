@@ -499,10 +499,13 @@ def draw_alpha(groups, path, max_step=None):
                     continue
                 runs = rundirs.upto(groups[key], max_step) if max_step else groups[key]
                 steps, v = rundirs.align(runs, "test_return")
-                m, s = rundirs.mean_std(v)
-                ax.plot(steps, m, color=colours[algo], label=f"{rundirs.exp_label(algo)} (n={len(runs)})")
-                ax.fill_between(steps, m - s, m + s, color=colours[algo], alpha=0.2, lw=0)
-                lim = [min(lim[0], np.min(m - s)), max(lim[1], np.max(m + s))]
+                # Each seed as a thin line, not a ± 1 std band: with 4 or 5 seeds and one learning seed
+                # of four, a band runs below 0, where no run is.
+                for seed_curve in v:
+                    ax.plot(steps, seed_curve, color=colours[algo], lw=0.6, alpha=0.35)
+                ax.plot(steps, np.mean(v, axis=0), color=colours[algo], lw=1.8,
+                        label=f"{rundirs.exp_label(algo)} (n={len(runs)})")
+                lim = [min(lim[0], np.min(v)), max(lim[1], np.max(v))]
             ax.set_title(f"{rundirs.env_label(env)}, α = {a}", fontsize=9)
             if ax.lines:
                 ax.legend(fontsize=7, loc="upper left")
@@ -518,7 +521,8 @@ def draw_alpha(groups, path, max_step=None):
         ax.set_xlabel("environment steps")
     for row in axes:
         row[0].set_ylabel("test return")
-    finish(fig, "Fig. 3 at 100k, authors' physics: line = mean over seeds, band = ± 1 std", path, 110)
+    finish(fig, "Fig. 3 at 100k, authors' physics: thick line = mean over seeds, thin lines = each seed", path, 110)
+    return fig
 
 
 def main(argv=None):
