@@ -43,7 +43,7 @@ preset_describe() {
     autotune)  echo "100k steps: sac and sarc with --autotune on walker-stand, cheetah-run: 20 runs" ;;
     fingerspin) echo "200k steps: sac and sarc on finger-spin: 10 runs" ;;
     fingerspin_legacy) echo "200k steps: sac and sarc on finger-spin-legacyinertia (MuJoCo < 2.1.2's capsule inertia): 10 runs" ;;
-    kappa)     echo "100k steps: sarc at kappa 1 and 4 (tau 3/4, 9/10) on cheetah-run: 10 runs" ;;
+    kappa)     echo "100k steps: sarc at kappa 1, 2 and 4 (tau 3/4, 5/6, 9/10) on cheetah-run: 15 runs" ;;
     *) return 1 ;;
   esac
 }
@@ -86,7 +86,8 @@ preset_variants() {
     envseed23_reacherhard) printf '%s\n' "sarc sarc_envseed2 --env-seed 2" "sarc sarc_envseed3 --env-seed 3" ;;
     reacher_tld)     printf '%s\n' "sac sac_tld --time-limit-done" "sarc sarc_tld --time-limit-done" ;;
     fingerspin|fingerspin_legacy) printf '%s\n' "sac sac" "sarc sarc" ;;
-    kappa)           printf '%s\n' "sarc sarc_kappa1 --kappa 1" "sarc sarc_kappa4 --kappa 4" ;;
+    # kappa 2 (the default) again beside 1 and 4, so the three points come from one commit's code
+    kappa)           printf '%s\n' "sarc sarc_kappa1 --kappa 1" "sarc sarc --kappa 2" "sarc sarc_kappa4 --kappa 4" ;;
     *) return 1 ;;
   esac
 }
@@ -94,9 +95,9 @@ preset_variants() {
 # preset_flags NAME: the flags every run of the preset gets (before the variant's own).
 preset_flags() {
   case $1 in
-    mechanism|autotune|kappa) echo "--total-steps 100000" ;;
+    mechanism|autotune) echo "--total-steps 100000" ;;
     # checkpoints every 5 epochs: a run cut off when a session ends loses at most 20k steps
-    table1_100k|pybullet_100k|delayed_100k|alpha_100k|autotune6|envseed1|envseed1_reacherhard|envseed23_reacherhard|reacher_tld) echo "--total-steps 100000 --checkpoint-every 20000" ;;
+    table1_100k|pybullet_100k|delayed_100k|alpha_100k|autotune6|envseed1|envseed1_reacherhard|envseed23_reacherhard|reacher_tld|kappa) echo "--total-steps 100000 --checkpoint-every 20000" ;;
     fingerspin|fingerspin_legacy) echo "--total-steps 200000" ;;
     *) echo "$PAPER_FLAGS" ;;
   esac
