@@ -221,9 +221,9 @@ def reference_table(cells, ref_cells, envs, exps, out, metric, step, against=Non
 
 
 def comparison_pairs(exps, compare):
-    """[(a, b)]: --compare A B, else every sarc* exp name with its sac* counterpart."""
+    """[(a, b)]: each --compare A B in turn, else every sarc* exp name with its sac* counterpart."""
     if compare:
-        return [tuple(compare)]
+        return [tuple(pair) for pair in compare]
     return [(e, "sac" + e[len("sarc"):]) for e in exps
             if rundirs.family(e) == "sarc" and "sac" + e[len("sarc"):] in exps]
 
@@ -256,7 +256,9 @@ def few_runs_notes(sizes):
 
 def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
     parts, improvement, what = [], [], f"{metric} at step {step:,}" if step is not None else f"final {metric}"
-    for a, b in comparison_pairs(exps, compare):
+    pairs = comparison_pairs(exps, compare)
+    tested = []  # (a, b, rows, sizes) of each pair, p still raw
+    for a, b in pairs:
         rows, sizes = [], []
         for env in envs:
             if (env, a) not in cells or (env, b) not in cells:
@@ -267,19 +269,28 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
             lo, hi = stats.bootstrap_diff_ci(ca.values, cb.values, n_boot)
             rows.append([out.text(rundirs.env_label(env)), fmt_num(ca.mean - cb.mean),
                          ci_text(out, lo, hi, [ca.values, cb.values]), fmt_num(t, 2), p, f"{ca.n} / {cb.n}"])
-        # the table tests every task at once: Holm's p controls the chance of any false "differs" among them
+        tested.append((a, b, rows, sizes))
+    # Holm's p controls the chance of any false "differs" among a family of tests: the table's tasks,
+    # or, where --compare names several pairs, every test of every pair's table at this step
+    together = compare is not None and len(pairs) > 1
+    if together:
+        ps = np.array([r[4] for _, _, rows, _ in tested for r in rows], float)
+        adjusted, family = iter(stats.holm(ps)), (f"the {int(np.isfinite(ps).sum())} tests of the "
+                                                  f"{len(pairs)} --compare pairs' tables at this step")
+    for a, b, rows, sizes in tested:
         ps = np.array([r[4] for r in rows], float)
         n_tests = int(np.isfinite(ps).sum())
-        for row, adj in zip(rows, stats.holm(ps)):
+        for row, adj in zip(rows, [next(adjusted) for _ in rows] if together else stats.holm(ps)):
             row[4:5] = [fmt_p(row[4]), fmt_p(adj)]
         la, lb = rundirs.exp_label(a), rundirs.exp_label(b)
         if not rows:
             parts.append(out.note(f"(no task has runs of both {la} and {lb} to compare)"))
         else:
+            if not together:
+                family = f"the table's {n_tests} test{'' if n_tests == 1 else 's'}"
             parts.append(out.table(
                 f"{la} vs {lb}: {what}, difference of means, 95% bootstrap interval "
-                f"({n_boot} resamples of the seeds), Welch's t-test; Holm: p adjusted for the table's "
-                f"{n_tests} test{'' if n_tests == 1 else 's'}",
+                f"({n_boot} resamples of the seeds), Welch's t-test; Holm: p adjusted for {family}",
                 ["Task", f"{la} − {lb}", "95% CI", "t", "p", "p (Holm)", "n"], rows,
                 one_run_notes(rows) + few_runs_notes(sizes)))
             both = [env for env in envs if (env, a) in cells and (env, b) in cells]
@@ -349,7 +360,8 @@ def main(argv=None):
     p.add_argument("--envs", nargs="+", help="tasks (glob patterns; default: all found)")
     p.add_argument("--algos", nargs="+", help="exp names (glob patterns; default: all found)")
     p.add_argument("--metric", default="test_return", help="progress.csv column (q_error: lower is better)")
-    p.add_argument("--compare", nargs=2, metavar=("A", "B"), help="exp names to test against each other (default: sarc* vs sac*)")
+    p.add_argument("--compare", nargs=2, action="append", metavar=("A", "B"), help="exp names to test against each "
+                   "other (default: sarc* vs sac*); give it again for more pairs, and Holm is then over all their tests")
     p.add_argument("--bootstrap", type=int, default=stats.N_BOOT, help="bootstrap resamples")
     p.add_argument("--step", type=int, nargs="+", metavar="S", help="report the values at these steps "
                    "(one table each) instead of each run's last epoch")

@@ -200,6 +200,32 @@ def test_table_compare_tests_the_two_exp_names_given(pairing):
     assert "| P(SARC autotune > SAC) | 1.000 |" in text
 
 
+def test_table_compare_given_twice_adjusts_over_both_pairs_tests(pairing):
+    """--compare sarc sac --compare sarc_autotune sac_autotune: one table a pair, in that order, and
+    Holm over the three tests of both (walker-stand; walker-stand and cheetah-run), by hand: the
+    sorted p's times 3, 2 and 1, each at least the one before."""
+    text = table_text(pairing, "--stats", "--bootstrap", "200", "--compare", "sarc", "sac",
+                      "--compare", "sarc_autotune", "sac_autotune")
+    captions = [line.split(":")[0].strip("*") for line in text.splitlines() if " vs " in line and line.startswith("**")]
+    assert captions == ["SARC vs SAC", "SARC autotune vs SAC autotune"]
+    assert text.count("Holm: p adjusted for the 3 tests of the 2 --compare pairs' tables at this step") == 2
+    tests = {("SARC", "SAC", "walker-stand"): welch_by_hand(PAIRING[("walker-stand", "sarc")], PAIRING[("walker-stand", "sac")])}
+    for task in ("walker-stand", "cheetah-run"):
+        tests[("SARC autotune", "SAC autotune", task)] = welch_by_hand(PAIRING[(task, "sarc_autotune")],
+                                                                       PAIRING[(task, "sac_autotune")])
+    order = sorted(tests, key=lambda k: tests[k][1])
+    holm, running = {}, 0.0
+    for rank, key in enumerate(order):
+        running = max(running, min(1.0, (len(order) - rank) * tests[key][1]))
+        holm[key] = running
+    for (a, b, task), (_, p) in tests.items():
+        row = difference_rows(text, a, b)[task.replace("-", " ").title().replace(" ", "-")]
+        assert row[3:5] == [fmt(p), fmt(holm[(a, b, task)])]
+    # one pair alone keeps Holm over its own table's tests
+    alone = table_text(pairing, "--stats", "--bootstrap", "200", "--compare", "sarc", "sac")
+    assert "Holm: p adjusted for the table's 1 test" in alone
+
+
 # --- 8. plot.py: the curves, the bands, the log axis ---------------------------------------------------
 CURVES = {"sarc": [[10, 20, 30], [20, 40, 30], [30, 30, 60]], "sac": [[5, 5, 5], [15, 25, 35]]}
 
