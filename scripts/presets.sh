@@ -86,8 +86,9 @@ preset_variants() {
     envseed23_reacherhard) printf '%s\n' "sarc sarc_envseed2 --env-seed 2" "sarc sarc_envseed3 --env-seed 3" ;;
     reacher_tld)     printf '%s\n' "sac sac_tld --time-limit-done" "sarc sarc_tld --time-limit-done" ;;
     fingerspin|fingerspin_legacy) printf '%s\n' "sac sac" "sarc sarc" ;;
-    # kappa 2 (the default) again beside 1 and 4, so the three points come from one commit's code
-    kappa)           printf '%s\n' "sarc sarc_kappa1 --kappa 1" "sarc sarc --kappa 2" "sarc sarc_kappa4 --kappa 4" ;;
+    # kappa 2 (the default) again beside 1 and 4, so the three come from one commit's code (named
+    # sarc_kappa2, not sarc: results/mechanism/ holds the earlier commit's cheetah-run__sarc__s*)
+    kappa)           printf '%s\n' "sarc sarc_kappa1 --kappa 1" "sarc sarc_kappa2 --kappa 2" "sarc sarc_kappa4 --kappa 4" ;;
     *) return 1 ;;
   esac
 }

@@ -164,7 +164,7 @@ STUDIES = {
     "fingerspin": (["finger-spin"], "200000", {"sac": ("sac", []), "sarc": ("sarc", [])}),
     "fingerspin_legacy": (["finger-spin-legacyinertia"], "200000", {"sac": ("sac", []), "sarc": ("sarc", [])}),
     "kappa": (["cheetah-run"], "100000", {"sarc_kappa1": ("sarc", ["--kappa", "1", "--checkpoint-every", "20000"]),
-                                          "sarc": ("sarc", ["--kappa", "2", "--checkpoint-every", "20000"]),
+                                          "sarc_kappa2": ("sarc", ["--kappa", "2", "--checkpoint-every", "20000"]),
                                           "sarc_kappa4": ("sarc", ["--kappa", "4", "--checkpoint-every", "20000"])}),
 }
 
