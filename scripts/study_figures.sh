@@ -33,6 +33,18 @@ if [[ -d results/autotune ]]; then
   # the alpha each tuned run settles on
   python scripts/table.py results/autotune --metric alpha --step 40000 100000 --digits 4 --out $OUT/autotune_alpha.md
 fi
+# κ, the weight of the retrospective term: sarc at κ 1, 2 and 4 on cheetah-run (today's physics), each against κ 2
+K=results/kappa
+if [[ -d $K ]]; then
+  python scripts/plot.py $K --algos sarc_kappa1 sarc_kappa2 sarc_kappa4 --out $OUT/kappa.png
+  python scripts/plot.py $K --algos sarc_kappa1 sarc_kappa2 sarc_kappa4 --metric qf_values --out $OUT/kappa_mean_q.png
+  python scripts/table.py $K --step 40000 100000 --stats --compare sarc_kappa1 sarc_kappa2 --compare sarc_kappa4 sarc_kappa2 \
+      --bootstrap 2000 --out $OUT/kappa_return.md
+  python scripts/table.py $K --metric qf_values --step 40000 100000 --stats --compare sarc_kappa1 sarc_kappa2 \
+      --compare sarc_kappa4 sarc_kappa2 --bootstrap 2000 --out $OUT/kappa_mean_q.md
+  python scripts/table.py $K --metric q_gap --step 40000 100000 --stats --compare sarc_kappa1 sarc_kappa2 \
+      --compare sarc_kappa4 sarc_kappa2 --bootstrap 2000 --out $OUT/kappa_q_gap.md
+fi
 if [[ -d results/fingerspin ]]; then
   python scripts/plot.py results/fingerspin --reference $REF --out $OUT/fingerspin.png
   python scripts/table.py results/fingerspin --step 40000 100000 200000 --reference $REF --against sac sarc --stats \
