@@ -272,22 +272,23 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
         tested.append((a, b, rows, sizes))
     # Holm's p controls the chance of any false "differs" among a family of tests: the table's tasks,
     # or, where --compare names several pairs, every test of every pair's table at this step
-    together = compare is not None and len(pairs) > 1
-    if together:
-        ps = np.array([r[4] for _, _, rows, _ in tested for r in rows], float)
-        adjusted, family = iter(stats.holm(ps)), (f"the {int(np.isfinite(ps).sum())} tests of the "
-                                                  f"{len(pairs)} --compare pairs' tables at this step")
-    for a, b, rows, sizes in tested:
-        ps = np.array([r[4] for r in rows], float)
-        n_tests = int(np.isfinite(ps).sum())
-        for row, adj in zip(rows, [next(adjusted) for _ in rows] if together else stats.holm(ps)):
-            row[4:5] = [fmt_p(row[4]), fmt_p(adj)]
+    raw = [np.array([r[4] for r in rows], float) for _, _, rows, _ in tested]
+    if compare is not None and len(pairs) > 1:
+        flat = np.concatenate(raw)
+        adjusted = np.split(stats.holm(flat), np.cumsum([len(ps) for ps in raw])[:-1])
+        family = f"the {int(np.isfinite(flat).sum())} tests of the {len(pairs)} --compare pairs' tables at this step"
+        families = [family] * len(raw)
+    else:
+        adjusted = [stats.holm(ps) for ps in raw]
+        counts = [int(np.isfinite(ps).sum()) for ps in raw]
+        families = [f"the table's {n} test{'' if n == 1 else 's'}" for n in counts]
+    for (a, b, rows, sizes), adj, family in zip(tested, adjusted, families):
+        for row, p_adj in zip(rows, adj):
+            row[4:5] = [fmt_p(row[4]), fmt_p(p_adj)]
         la, lb = rundirs.exp_label(a), rundirs.exp_label(b)
         if not rows:
             parts.append(out.note(f"(no task has runs of both {la} and {lb} to compare)"))
         else:
-            if not together:
-                family = f"the table's {n_tests} test{'' if n_tests == 1 else 's'}"
             parts.append(out.table(
                 f"{la} vs {lb}: {what}, difference of means, 95% bootstrap interval "
                 f"({n_boot} resamples of the seeds), Welch's t-test; Holm: p adjusted for {family}",

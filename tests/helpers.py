@@ -82,3 +82,13 @@ def welch_by_hand(a, b):
     t = (a.mean() - b.mean()) / math.sqrt(va + vb)
     df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
     return t, 2 * student.sf(abs(t), df)
+
+
+def holm_by_hand(ps):
+    """The i-th smallest p times (m - i), made non-decreasing in that order, capped at 1."""
+    import numpy as np
+    ps = np.asarray(ps, float)
+    order = np.argsort(ps)
+    out = np.empty(len(ps))
+    out[order] = np.minimum(1, np.maximum.accumulate(ps[order] * (len(ps) - np.arange(len(ps)))))
+    return list(out)

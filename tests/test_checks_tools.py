@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy import stats as scipy_stats
 
-from helpers import welch_by_hand, write_run
+from helpers import holm_by_hand, welch_by_hand, write_run
 from test_reproduction import write_reference
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -202,8 +202,7 @@ def test_table_compare_tests_the_two_exp_names_given(pairing):
 
 def test_table_compare_given_twice_adjusts_over_both_pairs_tests(pairing):
     """--compare sarc sac --compare sarc_autotune sac_autotune: one table a pair, in that order, and
-    Holm over the three tests of both (walker-stand; walker-stand and cheetah-run), by hand: the
-    sorted p's times 3, 2 and 1, each at least the one before."""
+    Holm over the three tests of both (walker-stand; walker-stand and cheetah-run), by hand."""
     text = table_text(pairing, "--stats", "--bootstrap", "200", "--compare", "sarc", "sac",
                       "--compare", "sarc_autotune", "sac_autotune")
     captions = [line.split(":")[0].strip("*") for line in text.splitlines() if " vs " in line and line.startswith("**")]
@@ -213,11 +212,7 @@ def test_table_compare_given_twice_adjusts_over_both_pairs_tests(pairing):
     for task in ("walker-stand", "cheetah-run"):
         tests[("SARC autotune", "SAC autotune", task)] = welch_by_hand(PAIRING[(task, "sarc_autotune")],
                                                                        PAIRING[(task, "sac_autotune")])
-    order = sorted(tests, key=lambda k: tests[k][1])
-    holm, running = {}, 0.0
-    for rank, key in enumerate(order):
-        running = max(running, min(1.0, (len(order) - rank) * tests[key][1]))
-        holm[key] = running
+    holm = dict(zip(tests, holm_by_hand([p for _, p in tests.values()])))
     for (a, b, task), (_, p) in tests.items():
         row = difference_rows(text, a, b)[task.replace("-", " ").title().replace(" ", "-")]
         assert row[3:5] == [fmt(p), fmt(holm[(a, b, task)])]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from helpers import ROOT, write_run
+from helpers import ROOT, holm_by_hand, write_run
 
 sys.path.insert(0, os.path.join(ROOT, "scripts"))
 import claims  # noqa: E402
@@ -197,15 +197,6 @@ def test_best_alpha_passes_over_a_cell_of_one_seed(tmp_path):
     groups = rundirs.group_runs(rundirs.load_runs([tmp_path]))
     [(_, _, (a_sac, _), (a_sarc, v_sarc), p)] = claims.best_alpha(groups, [100000])
     assert (a_sac, a_sarc) == ("0.2", "0.2") and list(v_sarc) == [500.0, 510.0, 520.0] and np.isfinite(p)
-
-
-def holm_by_hand(ps):
-    """The i-th smallest p times (m - i), made non-decreasing in that order, capped at 1."""
-    ps = np.asarray(ps, float)
-    order = np.argsort(ps)
-    out = np.empty(len(ps))
-    out[order] = np.minimum(1, np.maximum.accumulate(ps[order] * (len(ps) - np.arange(len(ps)))))
-    return list(out)
 
 
 def test_page_holm_adjusts_every_test_of_the_page_at_once(tmp_path, capsys):
