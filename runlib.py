@@ -87,6 +87,10 @@ class Parser(argparse.ArgumentParser):
         a = self.add_argument
         a("--eval-process", action=argparse.BooleanOptionalAction, default=True, help="run the test episodes in a "
           "child process while training goes on (--no-eval-process: in this process, between epochs; same results)")
+        a("--eval-every", type=nonneg_int, default=0, metavar="N", help="env steps between evaluations, a multiple "
+          "of --steps-per-epoch; the last epoch is always evaluated (0: every epoch, SpinningUp's). Training is "
+          "bit for bit the same; the other epochs' progress.csv rows leave the test columns empty. Saves the "
+          "test episodes' cost in long runs (docs/speed.md)")
         a("--logdir", default="runs", help="parent of the run directory")
         a("--exp-name", default=algo, help="name of this variant in the run directory and plots")
         a("--device", choices=["auto", "cpu", "cuda"], default="auto", help="auto = cuda when available")
@@ -502,6 +506,11 @@ def eval_worker(conn, agent_cls, args, dims, test_env_rng):
         pass
 
 
+def is_eval_epoch(args, t):
+    """Whether the epoch ending at env step t runs its test episodes (--eval-every; the last always)."""
+    return not args.eval_every or t % args.eval_every == 0 or t >= args.total_steps
+
+
 class Evaluator:
     """evaluate() once per epoch, by default in a child process on a snapshot of the actor and
     critics, so that the next epoch trains meanwhile: on one core the paper's 10 test episodes
@@ -509,12 +518,14 @@ class Evaluator:
     in-process one would, so the numbers are the same either way at the same thread count
     (tests/test_eval_compile.py).
 
-    submit(agent, row) returns the (row, evaluation) pairs finished so far: in a child process,
-    the previous epoch's; in this process, this epoch's. flush() waits for the one in flight;
-    after it, test_env_rng is the test env's RNG state for a checkpoint."""
+    submit(agent, row, test) returns the (row, evaluation) pairs finished so far: in a child process,
+    the previous evaluated epoch's and the unevaluated rows after it (test False, --eval-every: an
+    empty evaluation, kept in epoch order behind the one in flight); in this process, this epoch's.
+    flush() waits for the one in flight; after it, test_env_rng is the test env's RNG state for a
+    checkpoint."""
 
     def __init__(self, args, agent_cls, dims, test_env_rng=None):
-        self.args, self.pending, self.proc = args, None, None
+        self.args, self.pending, self.proc, self.behind = args, None, None, []
         if args.eval_process and args.eval_episodes > 0:
             ctx = multiprocessing.get_context("spawn")  # fork would copy this process's torch threads
             self.conn, child = ctx.Pipe()
@@ -543,7 +554,12 @@ class Evaluator:
             return os.path.join(run_dir_of(self.args), "videos", f"step_{row['step']}.mp4")
         return None
 
-    def submit(self, agent, row):
+    def submit(self, agent, row, test=True):
+        if not test:
+            if self.pending is None:
+                return [(row, {})]
+            self.behind.append(row)
+            return []
         if self.proc is None:
             evals = evaluate(agent, self.test_env, self.args, self.video_path(row))
             self.test_env_rng = envs.get_rng_state(self.test_env)
@@ -560,8 +576,9 @@ class Evaluator:
         if self.pending is None:
             return []
         evals, self.test_env_rng = self._talk()
-        row, self.pending = self.pending, None
-        return [(row, evals)]
+        done = [(self.pending, evals), *((row, {}) for row in self.behind)]
+        self.pending, self.behind = None, []
+        return done
 
     def close(self):
         if self.proc is not None and self.proc.is_alive():
@@ -617,6 +634,9 @@ class Run:
 
     def __init__(self, args, algo):
         self.args, self.algo, self.dir = args, algo, run_dir_of(args)
+        if args.eval_every % args.steps_per_epoch:
+            raise RunError(f"--eval-every {args.eval_every} must be a multiple of --steps-per-epoch "
+                           f"{args.steps_per_epoch} (evaluations come at the end of an epoch)")
         present = {f for f in RUN_FILES if os.path.exists(os.path.join(self.dir, f))}
         self.state, self.stale = None, False
         if args.resume and present and not present.intersection(CHECKPOINTS) and "final_model.pt" not in present:
@@ -740,7 +760,7 @@ class Run:
             row[k.split("/", 1)[1]] = v
         self.writer.add_scalar("charts/SPS", sps, t)
         row.update(SPS=sps, time=self.elapsed + time.time() - self.t_start)  # time: before this epoch's evaluation
-        for done in self.evaluator.submit(agent, row):
+        for done in self.evaluator.submit(agent, row, is_eval_epoch(self.args, t)):
             self._write_row(*done)
         self.t_epoch, self.t_epoch_start = time.time(), t
 

@@ -18,8 +18,8 @@ DMC_TASKS="walker-stand walker-walk finger-spin cheetah-run reacher-easy reacher
 LEGACY_DMC_TASKS=$(for t in $DMC_TASKS; do printf '%s ' "$t-legacyinertia"; done); LEGACY_DMC_TASKS=${LEGACY_DMC_TASKS% }
 BULLET_TASKS="AntBulletEnv-v0 HalfCheetahBulletEnv-v0 HopperBulletEnv-v0 ReacherBulletEnv-v0 Walker2DBulletEnv-v0"
 PAPER_FLAGS="--total-steps 2000000"
-PRESETS="table1 pybullet delayed alpha qerror net400300 table1_100k pybullet_100k delayed_100k alpha_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard reacher_tld mechanism autotune fingerspin fingerspin_legacy kappa"
-STUDY_PRESETS="table1_100k pybullet_100k delayed_100k alpha_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard reacher_tld mechanism autotune fingerspin fingerspin_legacy kappa"  # ours, beyond the paper (docs/design.md section 6)
+PRESETS="table1 pybullet delayed alpha qerror net400300 table1_100k pybullet_100k delayed_100k alpha_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard reacher_tld mechanism autotune fingerspin fingerspin_legacy kappa long_500k"
+STUDY_PRESETS="table1_100k pybullet_100k delayed_100k alpha_100k autotune6 envseed1 envseed1_reacherhard envseed23_reacherhard reacher_tld mechanism autotune fingerspin fingerspin_legacy kappa long_500k"  # ours, beyond the paper (docs/design.md section 6)
 
 # preset_describe NAME: one line for --help and --list-presets.
 preset_describe() {
@@ -44,6 +44,7 @@ preset_describe() {
     fingerspin) echo "200k steps: sac and sarc on finger-spin: 10 runs" ;;
     fingerspin_legacy) echo "200k steps: sac and sarc on finger-spin-legacyinertia (MuJoCo < 2.1.2's capsule inertia): 10 runs" ;;
     kappa)     echo "100k steps: sarc at kappa 1, 2 and 4 (tau 3/4, 5/6, 9/10) on cheetah-run: 15 runs" ;;
+    long_500k) echo "500k steps: sac and sarc at alpha 0.2 and with --autotune on cheetah-run, walker-walk, the authors' physics (docs/long_horizon.md): 40 runs" ;;
     *) return 1 ;;
   esac
 }
@@ -64,6 +65,8 @@ preset_envs() {
     fingerspin) echo "finger-spin" ;;
     fingerspin_legacy) echo "finger-spin-legacyinertia" ;;
     kappa)     echo "cheetah-run" ;;
+    # cheetah-run's 20 first: sweep it with --envs cheetah-run-legacyinertia, then walker-walk
+    long_500k) echo "cheetah-run-legacyinertia walker-walk-legacyinertia" ;;
     *) return 1 ;;
   esac
 }
@@ -89,6 +92,7 @@ preset_variants() {
     # kappa 2 (the default) again beside 1 and 4, so the three come from one commit's code (named
     # sarc_kappa2, not sarc: results/mechanism/ holds the earlier commit's cheetah-run__sarc__s*)
     kappa)           printf '%s\n' "sarc sarc_kappa1 --kappa 1" "sarc sarc_kappa2 --kappa 2" "sarc sarc_kappa4 --kappa 4" ;;
+    long_500k)       printf '%s\n' "sac sac" "sarc sarc" "sac sac_autotune --autotune" "sarc sarc_autotune --autotune" ;;
     *) return 1 ;;
   esac
 }
@@ -100,6 +104,8 @@ preset_flags() {
     # checkpoints every 5 epochs: a run cut off when a session ends loses at most 20k steps
     table1_100k|pybullet_100k|delayed_100k|alpha_100k|autotune6|envseed1|envseed1_reacherhard|envseed23_reacherhard|reacher_tld|kappa) echo "--total-steps 100000 --checkpoint-every 20000" ;;
     fingerspin|fingerspin_legacy) echo "--total-steps 200000" ;;
+    # test episodes every 5th epoch (docs/speed.md: what that saves); a checkpoint every 50k steps
+    long_500k) echo "--total-steps 500000 --checkpoint-every 50000 --eval-every 20000" ;;
     *) echo "$PAPER_FLAGS" ;;
   esac
 }

@@ -181,12 +181,20 @@ def exps_of(groups):
     return sorted({exp for _, exp in groups}, key=exp_key)
 
 
+def logged_steps(run, metric):
+    """The steps at which run has a value of metric: a run with --eval-every leaves the test
+    columns of its other epochs empty (NaN); a column with no value at all keeps every step."""
+    col = run.column(metric)
+    have = ~np.isnan(col)
+    return run.steps[have] if have.any() else run.steps
+
+
 def align(runs, metric):
-    """(steps, values[seed, step]) over the steps every run has: runs of unequal length are cut
-    to their common steps."""
-    common = runs[0].steps
+    """(steps, values[seed, step]) over the steps every run has a value at: runs of unequal length
+    are cut to their common steps, and epochs left unevaluated (--eval-every) are skipped."""
+    common = logged_steps(runs[0], metric)
     for r in runs[1:]:
-        common = np.intersect1d(common, r.steps)
+        common = np.intersect1d(common, logged_steps(r, metric))
     common = np.unique(common)
     values = np.empty((len(runs), len(common)))
     for i, r in enumerate(runs):

@@ -121,3 +121,32 @@ def test_epoch_line_gives_the_epochs_own_rate_and_the_eta_from_the_step_reached(
     # 200 steps/s so far: 12,000 steps left = 60 s = 1 min; 1,992,000 steps = 9960 s = 166 min
     assert lines == ["epoch 1  step 4000/20000  test_return 12.3  250 steps/s  ETA 0h01m",
                      "epoch 1  step 4000/2000000  test_return 12.3  250 steps/s  ETA 2h46m"]
+
+
+@pytest.mark.parametrize("script", list(MODULES))
+@pytest.mark.parametrize("process", ["--no-eval-process", "--eval-process"])
+def test_evaluating_less_often_leaves_training_bit_for_bit(tmp_path, script, process):
+    """--eval-every: the same losses, statistics and final weights as evaluating every epoch; the
+    rows of the skipped epochs are kept, in order, with empty test columns, and the last epoch is
+    evaluated."""
+    flags = [f for f in TINY if f != "--no-eval-process"] + [process, "--env", "Pendulum-v1", "--total-steps", "1000"]
+    run_script(script, tmp_path, *flags, "--exp-name", "every")
+    run_script(script, tmp_path, *flags, "--eval-every", "400", "--exp-name", "less")
+    every, less = (read_progress(run_dir(tmp_path, "Pendulum-v1", n)) for n in ("every", "less"))
+    test_cols = {"test_return", "test_return_std", "test_ep_len", "q_error", "q_s0a0", "mc_return"}
+    assert [r["step"] for r in less] == [r["step"] for r in every] == [200, 400, 600, 800, 1000]
+    for a, b in zip(every, less):
+        assert {k: v for k, v in a.items() if k not in test_cols} == {k: v for k, v in b.items() if k not in test_cols}
+    tested = [r["step"] for r in less if r.get("test_return") is not None]
+    assert tested == [400, 800, 1000]  # every 400 steps, and the last epoch
+    models = [torch.load(os.path.join(run_dir(tmp_path, "Pendulum-v1", n), "final_model.pt"), weights_only=False)
+              for n in ("every", "less")]
+    for net in ("actor", "qf"):
+        for k, v in models[0][net].items():
+            assert torch.equal(v, models[1][net][k]), (net, k)
+
+
+def test_eval_every_must_fall_on_an_epoch_end(tmp_path):
+    p = run_script("sac.py", tmp_path, *TINY, "--env", "Pendulum-v1", "--eval-every", "300", check=False)
+    assert p.returncode == 2 and "--eval-every 300 must be a multiple of --steps-per-epoch 200" in p.stderr
+    assert not os.path.exists(run_dir(tmp_path, "Pendulum-v1", "sac"))
