@@ -302,8 +302,23 @@ def versions():
     except (OSError, subprocess.SubprocessError):
         commit = "unknown"
     import gymnasium
+    # torch's CPU kernels round differently with the instruction set they dispatch to: the same
+    # commit and seed give the same numbers only on the same kind (tests/test_golden.py)
     return {"python": platform.python_version(), "torch": str(torch.__version__), "numpy": np.__version__,
-            "gymnasium": gymnasium.__version__, "git_commit": commit}
+            "gymnasium": gymnasium.__version__, "git_commit": commit,
+            "cpu_capability": torch.backends.cpu.get_cpu_capability(), "cpu": cpu_model()}
+
+
+def cpu_model():
+    """The CPU's model name (Linux /proc/cpuinfo; elsewhere platform.processor())."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
 
 
 def train_threads(args):
@@ -556,10 +571,11 @@ class Evaluator:
 
     def submit(self, agent, row, test=True):
         if not test:
-            if self.pending is None:
-                return [(row, {})]
             self.behind.append(row)
-            return []
+            if self.pending is None or self.proc is None:
+                done, self.behind = [(r, {}) for r in self.behind], []
+                return done
+            return self.flush() if self.conn.poll() else []  # the evaluation in flight, if in, and the rows behind it
         if self.proc is None:
             evals = evaluate(agent, self.test_env, self.args, self.video_path(row))
             self.test_env_rng = envs.get_rng_state(self.test_env)
