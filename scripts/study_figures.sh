@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # study_figures.sh: regenerate docs/results/, docs/reproduction/, docs/autotune6/, docs/pybullet/ and
-# docs/claims/ (the figures and tables of docs/results.md, docs/reproduction.md, docs/autotune6.md,
-# docs/pybullet.md and docs/claims.md) from the runs kept in results/ and the authors' curves,
+# docs/claims/ and docs/long_horizon/ (the figures and tables of docs/results.md, docs/reproduction.md,
+# docs/autotune6.md, docs/pybullet.md, docs/claims.md and docs/long_horizon.md) from the runs kept in results/ and the authors' curves,
 # actors and critics in results/reference/. Each line is one of the commands the page of its output shows under its
 # figure or table.
 set -euo pipefail
@@ -214,6 +214,12 @@ if [[ -d $AL ]]; then
 fi
 # every test of the page under one Holm adjustment, beside each table's own
 python scripts/analysis/claims.py page $T $FL $DL $AL --authors-csv $CL/qerror_authors.csv --out $CL/page_holm.md
+# docs/long_horizon.md: the authors' SARC - SAC over their budget; the 500k study's tests once its runs are in
+LH=docs/long_horizon
+LR=results/long_500k
+mkdir -p "$LH"
+python scripts/analysis/long_horizon.py authors $REF --ours $T $FL $PBR --out $LH/authors.md --plot $LH/authors_gap.png
+python scripts/analysis/long_horizon.py status $LR --out $LH/status.md
 # Put each table into its page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md, docs/claims.md and the appendix pages docs/appendix/), between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'
 import re
@@ -222,7 +228,7 @@ def fill(m):
     return f"{m.group(0).split('-->')[0]}-->\n{body}\n<!-- end table -->"
 import glob
 for page in ["docs/results.md", "docs/reproduction.md", "docs/autotune6.md", "docs/pybullet.md", "docs/claims.md",
-             *sorted(glob.glob("docs/appendix/*.md"))]:
+             "docs/long_horizon.md", *sorted(glob.glob("docs/appendix/*.md"))]:
     text = open(page).read()
     new = re.sub(r"<!-- table: (\S+) -->.*?<!-- end table -->", fill, text, flags=re.S)
     open(page, "w").write(new)

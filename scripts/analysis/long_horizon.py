@@ -270,13 +270,15 @@ def same(args):
 
 
 def status(args):
-    groups = rundirs.group_runs(rundirs.load_runs(args.logdirs, None, STUDY_ALGOS))
-    lines = []
-    for t in rundirs.envs_of(groups):
-        n = sum(len(complete(groups, (t, e), args.step)) for e in STUDY_ALGOS)
-        lines.append(f"{rundirs.env_label(t)}: {n} of {5 * len(STUDY_ALGOS)} runs in at {args.step:,}"
-                     + ("" if n == 5 * len(STUDY_ALGOS) else ", no verdict yet"))
-    emit("\n".join(lines) if lines else "no runs yet", args.out)
+    present = [d for d in args.logdirs if os.path.isdir(d)]  # the study's folder comes with its first run
+    groups = rundirs.group_runs(rundirs.load_runs(present, args.envs, STUDY_ALGOS)) if present else {}
+    rows = []
+    for t in args.envs:
+        n = [len(complete(groups, (t, e), args.step)) for e in STUDY_ALGOS]
+        rows.append([rundirs.env_label(t), *map(str, n), f"{sum(n)} of {args.seeds * len(STUDY_ALGOS)}",
+                     "all in: tests made" if sum(n) == args.seeds * len(STUDY_ALGOS) else "no verdict yet"])
+    emit(Markdown().table(f"Runs in at {args.step:,} steps, per cell", ["Task", *map(rundirs.exp_label, STUDY_ALGOS),
+                                                                       "runs", "verdict"], rows), args.out)
 
 
 def main(argv=None):
@@ -306,6 +308,8 @@ def main(argv=None):
     q.add_argument("--out")
     q = sub.add_parser("status", help="runs in per task")
     q.add_argument("logdirs", nargs="+", metavar="LOGDIR")
+    q.add_argument("--envs", nargs="+", default=["cheetah-run-legacyinertia", "walker-walk-legacyinertia"])
+    q.add_argument("--seeds", type=int, default=5, help="runs a cell is made of")
     q.add_argument("--step", type=int, default=500_000)
     q.add_argument("--out")
     args = p.parse_args(argv)
