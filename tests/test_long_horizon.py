@@ -1,0 +1,130 @@
+"""Tests of scripts/analysis/long_horizon.py (docs/long_horizon.md): the change of a difference
+between two steps, the authors' SARC - SAC over their budget, the same-computation check and the
+runs-in count, against values computed by hand from synthetic runs."""
+import os
+import re
+import sys
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from helpers import ROOT, holm_by_hand, welch_by_hand, write_run
+
+sys.path.insert(0, os.path.join(ROOT, "scripts", "analysis"))
+import long_horizon  # noqa: E402
+
+TASKS = ["cheetah-run-legacyinertia", "walker-walk-legacyinertia"]
+STEPS = [100_000, 300_000, 500_000]
+
+
+def welch_interval(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
+    half = sps.t.ppf(0.975, df) * np.sqrt(va + vb)
+    d = a.mean() - b.mean()
+    return d - half, d + half
+
+
+def study(tmp_path, n_seeds=5, upto=500_000):
+    """Synthetic long runs: per (task, exp, seed) returns at 100k, 300k, 500k; returns the values."""
+    rng = np.random.default_rng(0)
+    values = {}
+    for task in TASKS:
+        for exp, base, slope in (("sac_autotune", 300.0, 100.0), ("sarc_autotune", 200.0, 260.0)):
+            for seed in range(n_seeds):
+                r100 = base + rng.normal(0, 30)
+                rets = [r100, r100 + slope + rng.normal(0, 40), r100 + 2 * slope + rng.normal(0, 40)]
+                steps = [s for s in STEPS if s <= upto]
+                write_run(tmp_path / "long", task, exp, seed, rets[:len(steps)], steps=steps)
+                values[(task, exp, seed)] = rets
+    return tmp_path / "long", values
+
+
+def test_change_is_the_within_run_gain_difference_with_welch_and_holm(tmp_path, capsys):
+    logdir, v = study(tmp_path)
+    long_horizon.main(["change", str(logdir)])
+    out = capsys.readouterr().out
+    ps = []
+    for task in TASKS:
+        ga = [v[(task, "sarc_autotune", s)][2] - v[(task, "sarc_autotune", s)][0] for s in range(5)]
+        gb = [v[(task, "sac_autotune", s)][2] - v[(task, "sac_autotune", s)][0] for s in range(5)]
+        lo, hi = welch_interval(ga, gb)
+        ps.append(welch_by_hand(ga, gb)[1])
+        row = next(line for line in out.splitlines() if line.startswith(f"| {long_horizon.rundirs.env_label(task)}"))
+        d = float(re.search(r"\| \**([+-]\d+\.\d)", row).group(1))
+        assert d == pytest.approx(np.mean(ga) - np.mean(gb), abs=0.05)
+        assert f"[{lo:.1f}, {hi:.1f}]" in row and row.endswith("| 5 / 5 |")
+    for task, p in zip(TASKS, holm_by_hand(ps)):
+        row = next(line for line in out.splitlines() if line.startswith(f"| {long_horizon.rundirs.env_label(task)}"))
+        assert f"Holm {long_horizon.fmt_p(p)}" in row
+    assert "over the table's 2 tests" in out
+
+
+def test_change_gives_no_verdict_from_part_of_a_cell(tmp_path, capsys):
+    logdir, _ = study(tmp_path)
+    # one walker-walk run has not reached 500k: its task waits, cheetah-run's test is made over 1
+    (logdir / "walker-walk-legacyinertia__sarc_autotune__s4" / "progress.csv").write_text(
+        "epoch,step,test_return\n25,100000,1.0\n")
+    long_horizon.main(["change", str(logdir)])
+    out = capsys.readouterr().out
+    assert "Walker-Walk (legacy inertia): 9 of 10 runs reach 500,000, no verdict yet." in out
+    assert not any(line.startswith("| Walker-Walk") for line in out.splitlines())
+    assert "over the table's 1 tests" in out and "| Cheetah-Run (legacy inertia) |" in out
+
+
+def test_status_counts_runs_that_reach_the_last_step(tmp_path, capsys):
+    logdir, _ = study(tmp_path, upto=300_000)
+    write_run(logdir, "cheetah-run-legacyinertia", "sarc", 0, [1.0, 2.0], steps=[100_000, 500_000])
+    long_horizon.main(["status", str(logdir), str(tmp_path / "not-yet")])
+    out = capsys.readouterr().out
+    assert "| Cheetah-Run (legacy inertia) | 0 | 1 | 0 | 0 | 1 of 20 | no verdict yet |" in out
+    assert "| Walker-Walk (legacy inertia) | 0 | 0 | 0 | 0 | 0 of 20 | no verdict yet |" in out
+
+
+def reference(path, cells):
+    """A reference file with test returns {(task, algo): [[per-step value] per seed]} at BUDGET."""
+    lines = ["algo,task,seed,epoch,step,test_return"]
+    for (task, algo), seeds in cells.items():
+        for i, vals in enumerate(seeds):
+            for s, x in zip(long_horizon.BUDGET, vals):
+                lines.append(f"{algo},{task},{i},{s // 4000},{s},{x}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_authors_table_is_welch_with_holm_over_every_cell(tmp_path, capsys):
+    rng = np.random.default_rng(1)
+    cells = {(t, a): [list(rng.normal(m, 20, 5)) for _ in range(5)]
+             for t, gap in (("walker-stand", 0.0), ("cheetah-run", 80.0)) for a, m in (("sac", 100.0), ("sarc", 100.0 + gap))}
+    long_horizon.main(["authors", str(reference(tmp_path / "ref.csv", cells))])
+    out = capsys.readouterr().out
+    ps, keys = [], []
+    for t in ("walker-stand", "cheetah-run"):
+        for j in range(5):
+            a = [seed[j] for seed in cells[(t, "sarc")]]
+            b = [seed[j] for seed in cells[(t, "sac")]]
+            ps.append(welch_by_hand(a, b)[1])
+            keys.append((t, j, np.mean(a) - np.mean(b)))
+    holm = holm_by_hand(ps)
+    for (t, j, d), p in zip(keys, holm):
+        row = next(line for line in out.splitlines() if line.startswith(f"| {long_horizon.rundirs.env_label(t)} |"))
+        cell = row.split(" | ")[1 + j]
+        assert f"{d:+.1f}" in cell and f"Holm {long_horizon.fmt_p(p)}" in cell
+        assert cell.startswith("**") == (p < 0.05)
+    assert "Holm-adjusted Welch p over the table's 10 tests" in out
+    assert "detected at both (+)" in out and "detected at neither" in out  # cheetah-run's gap of 80 at n = 5, sd 20
+
+
+def test_same_finds_the_first_epoch_where_a_training_column_differs(tmp_path, capsys):
+    earlier, later = tmp_path / "a", tmp_path / "b"
+    for d in (earlier, later):
+        write_run(d, "cheetah-run", "sac", 0, [1.0, 2.0, 3.0])
+        write_run(d, "cheetah-run", "sac", 1, [1.0, 2.0, 3.0])
+    csv = later / "cheetah-run__sac__s1" / "progress.csv"
+    csv.write_text(csv.read_text().replace("3,12000,3.0,1.5,33.333333333333336,0.1", "3,12000,9.0,1.5,33.333333333333336,0.2"))
+    long_horizon.main(["same", str(later), "--earlier", str(earlier)])
+    out = capsys.readouterr().out
+    assert "| cheetah-run__sac__s0 |" in out and "identical: 1 columns at 3 epochs" in out  # qf_loss; test columns left out
+    assert "differs from step 12,000 on (qf_loss)" in out and "1 of the 2 runs" in out
