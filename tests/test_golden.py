@@ -7,7 +7,8 @@ The numbers are exact on one kind of CPU only: torch's CPU kernels round differe
 instruction set they dispatch to, and a test episode of walker-stand amplifies the last bits. So a
 golden file is kept per kind (`ALGO.CAPABILITY.csv`, CAPABILITY as torch.backends.cpu reports it,
 e.g. AVX2), and `ALGO.csv` (recorded 2026-12-15, on a machine other than the AVX2 AMD EPYC one) is
-used where no file for this CPU's kind exists.
+used where no file for this CPU's kind exists. A CPU with AVX-512 runs the scripts on AVX2 kernels
+(AS_AVX2), so the AVX2 files serve it too.
 
 Re-record only for a deliberate change of the arithmetic, on each kind of CPU (it writes this
 CPU's file): SARC_RECORD_GOLDEN=1 pytest tests/test_golden.py
@@ -49,14 +50,29 @@ def progress_without_clock(path, fields=None):
     return out.getvalue(), have
 
 
+# A CPU with AVX2 or more runs the scripts on AVX2 kernels here (torch's own, MKL's and oneDNN's):
+# an AVX-512 AMD EPYC then writes exactly the AVX2 files, recorded on an AVX2-only AMD EPYC, where
+# its own kernels give other last bits from the first epoch on.
+AS_AVX2 = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_ENABLE_INSTRUCTIONS": "AVX2", "ONEDNN_MAX_CPU_ISA": "AVX2"}
+
+
+def capability():
+    """The kind the scripts run as: AVX2 where the CPU has it (AS_AVX2), else its own."""
+    own = torch.backends.cpu.get_cpu_capability()
+    return "AVX2" if own in ("AVX2", "AVX512") else own
+
+
 def golden_file(algo, record=False):
     """This CPU kind's golden file of algo, else the first one recorded (record: this kind's)."""
-    own = os.path.join(GOLDEN_DIR, f"{algo}.{torch.backends.cpu.get_cpu_capability()}.csv")
+    own = os.path.join(GOLDEN_DIR, f"{algo}.{capability()}.csv")
     return own if record or os.path.exists(own) else os.path.join(GOLDEN_DIR, f"{algo}.csv")
 
 
 @pytest.mark.parametrize("algo", ["sac", "sarc", "td3", "ddpg"])
-def test_script_reproduces_its_golden_progress(algo, tmp_path):
+def test_script_reproduces_its_golden_progress(algo, tmp_path, monkeypatch):
+    if capability() == "AVX2":
+        for k, v in AS_AVX2.items():
+            monkeypatch.setenv(k, v)
     run_script(f"{algo}.py", tmp_path, *GOLDEN_ARGS)
     path = run_dir(tmp_path, "walker-stand", algo, 3)
     record = os.environ.get("SARC_RECORD_GOLDEN") == "1"
