@@ -404,3 +404,73 @@ def test_env_seed_seeds_the_test_env(flags, seed):
     want = envs.make_env("Pendulum-v1", seed)
     for _ in range(2):  # the first two test episodes start where that env's first two resets do
         np.testing.assert_array_equal(evaluator.test_env.reset()[0], want.reset()[0])
+
+
+def quat_to_matrix(q):
+    """The rotation of a unit quaternion (w, x, y, z), written out."""
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def legacy_geom_inertia(geom_type, size, mass):
+    """Principal inertia about a geom's own centre and axes, a capsule as MuJoCo < 2.1.2's cylinder
+    of length L = 2h + r; the other solids' textbook formulas."""
+    G, geom_type = mujoco.mjtGeom, int(geom_type)
+    r = size[0]
+    if geom_type in (int(G.mjGEOM_CAPSULE), int(G.mjGEOM_CYLINDER)):
+        length = 2 * size[1] + (r if geom_type == int(G.mjGEOM_CAPSULE) else 0)
+        across = mass * (3 * r ** 2 + length ** 2) / 12
+        return np.array([across, across, mass * r ** 2 / 2])
+    if geom_type == int(G.mjGEOM_SPHERE):
+        return np.full(3, 2 / 5 * mass * r ** 2)
+    if geom_type == int(G.mjGEOM_BOX):
+        a, b, c = 2 * np.asarray(size)
+        return mass / 12 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
+    raise AssertionError(f"no formula for geom type {geom_type}")
+
+
+# The bodies whose centre of mass or principal axes the legacy rule moves (beside every capsule
+# body's mass and inertia): finger-spin's proximal and distal each hold a capsule beside another
+# geom (their centres move by 0.9 and 1.4 mm), cheetah-run's torso its head capsule beside the body
+# capsule (3.3 mm, and its axes turn); the spinner's geoms are symmetric about its centre, and the
+# walkers' and reachers' bodies are one geom each, so their centres stay at the geom's.
+MOVED = {"walker-stand": set(), "walker-walk": set(), "finger-spin": {"proximal", "distal"},
+         "cheetah-run": {"torso"}, "reacher-easy": set(), "reacher-hard": set()}
+
+
+@pytest.mark.parametrize("task", sorted(MOVED))
+def test_legacy_inertia_field_by_field(task):
+    """Every field the legacy mode writes (body_mass, body_ipos, body_iquat, body_inertia) equals
+    its computation from the model's geoms under MuJoCo < 2.1.2's rule: each geom of density 1000
+    (cheetah's masses scaled to its total of 14, its inertias with them), the body's centre the
+    mass-weighted mean of its geoms' centres, its inertia tensor about that centre the sum of the
+    geoms' rotated into the body's frame plus the parallel-axis terms; the model's principal axes
+    and moments must rebuild that tensor. The bodies of MOVED have another centre or axes than
+    today's physics gives them, the others the same."""
+    today = envs.make_env(task, seed=0).unwrapped._env.physics.model
+    model = envs.make_env(task + envs.LEGACY_INERTIA, seed=0).unwrapped._env.physics.model
+    scale = 1.0
+    if task.startswith("cheetah"):
+        scale = 14 / sum(1000 * volume(model.geom_type[g], model.geom_size[g], True)
+                         for g in range(model.ngeom) if model.geom_bodyid[g])
+    for b in range(1, model.nbody):
+        geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == b]
+        masses = np.array([scale * 1000 * volume(model.geom_type[g], model.geom_size[g], True) for g in geoms])
+        centre = sum(m * model.geom_pos[g] for m, g in zip(masses, geoms)) / masses.sum()
+        tensor = np.zeros((3, 3))
+        for m, g in zip(masses, geoms):
+            rot = quat_to_matrix(model.geom_quat[g])
+            d = model.geom_pos[g] - centre
+            tensor += rot @ np.diag(legacy_geom_inertia(model.geom_type[g], model.geom_size[g], m)) @ rot.T
+            tensor += m * (d @ d * np.eye(3) - np.outer(d, d))
+        name = mujoco.mj_id2name(model.ptr if hasattr(model, "ptr") else model, mujoco.mjtObj.mjOBJ_BODY, b)
+        assert model.body_mass[b] == pytest.approx(masses.sum(), rel=1e-9), name
+        np.testing.assert_allclose(model.body_ipos[b], centre, atol=1e-9, err_msg=name)
+        rot = quat_to_matrix(model.body_iquat[b])
+        np.testing.assert_allclose(rot @ np.diag(model.body_inertia[b]) @ rot.T, tensor,
+                                   rtol=1e-6, atol=1e-9 * np.abs(tensor).max(), err_msg=name)
+        frame_moved = (not np.allclose(model.body_ipos[b], today.body_ipos[b], atol=1e-9) or
+                       not np.allclose(np.abs(model.body_iquat[b]), np.abs(today.body_iquat[b]), atol=1e-6))
+        assert frame_moved == (name in MOVED[task]), (name, model.body_ipos[b], today.body_ipos[b])
