@@ -28,6 +28,15 @@ GOLDEN_DIR = os.path.join(ROOT, "tests", "golden")
 GOLDEN_ARGS = ["--env", "walker-stand", "--seed", "3", "--total-steps", "3000", "--steps-per-epoch", "1000",
                "--start-steps", "1000", "--update-after", "500", "--eval-episodes", "1", "--max-ep-len", "500",
                "--no-eval-process", "--threads", "1"]
+# A task that terminates, with a flag off its default: tests/tiny_env.py's TinyReach-v0 ends some
+# episodes by reaching the origin and others at its 50-step limit, stored as done with
+# --time-limit-done; each script's own non-default flag beside it. 3 epochs of 200 steps, two
+# test episodes each. Recorded 2026-12-24 (AVX2 kernels, on an AVX-512 AMD EPYC).
+REACH_ARGS = ["--env", "tests.tiny_env:TinyReach-v0", "--seed", "1", "--total-steps", "600", "--steps-per-epoch", "200",
+              "--start-steps", "200", "--update-after", "100", "--update-every", "50", "--eval-episodes", "2",
+              "--max-ep-len", "100", "--batch-size", "32", "--no-eval-process", "--threads", "1", "--time-limit-done"]
+REACH_FLAGS = {"sac": ["--autotune"], "sarc": ["--kappa", "1", "--prev-update-every", "2"], "td3": ["--policy-delay", "5"],
+               "ddpg": ["--act-noise", "0.2"]}
 
 
 # Columns added to progress.csv after the first golden files (ALGO.csv) were recorded (statistics
@@ -68,23 +77,31 @@ def golden_file(algo, record=False):
     return own if record or os.path.exists(own) else os.path.join(GOLDEN_DIR, f"{algo}.csv")
 
 
+@pytest.mark.parametrize("case", ["walker", "reach"])
 @pytest.mark.parametrize("algo", ["sac", "sarc", "td3", "ddpg"])
-def test_script_reproduces_its_golden_progress(algo, tmp_path, monkeypatch):
+def test_script_reproduces_its_golden_progress(algo, case, tmp_path, monkeypatch):
     if capability() == "AVX2":
         for k, v in AS_AVX2.items():
             monkeypatch.setenv(k, v)
-    run_script(f"{algo}.py", tmp_path, *GOLDEN_ARGS)
-    path = run_dir(tmp_path, "walker-stand", algo, 3)
+    if case == "walker":
+        run_script(f"{algo}.py", tmp_path, *GOLDEN_ARGS)
+        path, name = run_dir(tmp_path, "walker-stand", algo, 3), algo
+    else:
+        run_script(f"{algo}.py", tmp_path, *REACH_ARGS, *REACH_FLAGS[algo])
+        path, name = run_dir(tmp_path, "tests.tiny_env:TinyReach-v0", algo, 1), f"{algo}.reach"
     record = os.environ.get("SARC_RECORD_GOLDEN") == "1"
-    golden = golden_file(algo, record)
+    golden = golden_file(name, record)
     if record:
         with open(golden, "w") as f:
             f.write(progress_without_clock(path)[0])
+    if not os.path.exists(golden):
+        pytest.skip(f"no golden file {os.path.basename(golden)} for this kind of CPU ({capability()})")
     with open(golden) as f:
         expected = f.read()
     golden_fields = expected.splitlines()[0].split(",")
     got, have = progress_without_clock(path, golden_fields)
     first = os.path.basename(golden) == f"{algo}.csv"  # the columns added since apply to it alone
-    assert set(have) - set(golden_fields) == (ADDED_SINCE[algo] if first else set()) | ADDED_SINCE_ALL
+    added = (ADDED_SINCE[algo] if first else set()) | ADDED_SINCE_ALL if case == "walker" else set()
+    assert set(have) - set(golden_fields) == added
     assert got.count("\n") == 4  # header and 3 epochs
     assert got == expected, f"{algo}.py no longer reproduces {golden}:\n--- golden\n{expected}--- now\n{got}"

@@ -62,22 +62,25 @@ def test_sweep_runs_an_env_from_a_module(tmp_path):
     assert [r["step"] for r in read_progress(run_dir(tmp_path, TINY_ENV, "sac"))] == [200]
 
 
-@pytest.mark.parametrize("module,flags,done_at_limit", [
-    (sarc, [], False),                                           # bootstrapped through the 50-step limit
-    (sarc, ["--time-limit-done"], True),                         # the authors' loop: old gym's done at 50
-    (sarc, ["--time-limit-done", "--max-ep-len", "50"], False),  # at max_ep_len itself SpinningUp ignores it
-    (sac, ["--time-limit-done"], True),
-    (td3, ["--time-limit-done"], True),
-    (ddpg, ["--time-limit-done"], True),
-], ids=["sarc-default", "sarc-flag", "sarc-flag-at-max-ep-len", "sac-flag", "td3-flag", "ddpg-flag"])
+REACH_ENV = "tests.tiny_env:TinyReach-v0"  # terminates within 0.3 of the origin: both ends occur
+
+
+@pytest.mark.parametrize("flags,done_at_limit", [
+    ([], False),                                           # bootstrapped through the 50-step limit
+    (["--time-limit-done"], True),                         # the authors' loop: old gym's done at 50
+    (["--time-limit-done", "--max-ep-len", "50"], False),  # at max_ep_len itself SpinningUp ignores it
+], ids=["default", "flag", "flag-at-max-ep-len"])
+@pytest.mark.parametrize("module", [sac, sarc, td3, ddpg], ids=lambda m: m.__name__)
 def test_time_limit_done_stores_the_registrations_limit_as_done(tmp_path, module, flags, done_at_limit):
-    """Tiny-v0's 50-step limit ends episodes before --max-ep-len 100: stored as done only with
+    """TinyReach-v0's 50-step limit ends episodes before --max-ep-len 100, and reaching the origin
+    ends others sooner: a termination is stored as done always, the limit only with
     --time-limit-done. The replay buffer's d column against the episode lengths TensorBoard logged."""
-    module.main(["--logdir", str(tmp_path), "--env", TINY_ENV, *TINY, "--keep-checkpoint", *flags])
-    path = run_dir(tmp_path, TINY_ENV, module.__name__)
+    module.main(["--logdir", str(tmp_path), "--env", REACH_ENV, *TINY, "--keep-checkpoint", *flags])
+    path = run_dir(tmp_path, REACH_ENV, module.__name__)
     d = torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)["buffer"]["data"][:, -1]
     lengths = [int(v) for _, v in tensorboard_scalars(path)["charts/episodic_length"]]
-    assert LIMIT in lengths and len(lengths) >= 400 // LIMIT
+    limit_len = 50 if "--max-ep-len" in flags else LIMIT
+    assert limit_len in lengths and any(n < limit_len for n in lengths)  # both kinds of end occur
     expected = torch.zeros_like(d)
     end = -1
     for n in lengths:  # the last transition of each episode: done if it terminated, or at the limit with the flag
