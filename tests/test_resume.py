@@ -332,3 +332,68 @@ def test_kill_9_in_a_checkpoint_write_an_evaluation_and_the_final_write_then_res
                                "write-final_model.pt.tmp"][i], r
         assert [(how, c) for how, c, _ in r["followed"]] == [("--resume", 0)], r  # one --resume, and it finishes
         assert ka.same(ka.outcome(r["run_dir"]), ref), moment
+
+
+class Killed(Exception):
+    """Stands for kill -9 the moment a checkpoint is on disk: nothing after it is kept."""
+
+
+# A short schedule with every phase early: random actions while t <= 150, gradient steps from 100
+# on, Pendulum episodes cut at 100 steps, a small buffer (each checkpoint holds it).
+SCHEDULE = ["--env", "Pendulum-v1", "--total-steps", "600", "--steps-per-epoch", "200", "--start-steps", "150",
+            "--update-after", "100", "--update-every", "50", "--eval-episodes", "1", "--max-ep-len", "100",
+            "--batch-size", "16", "--hidden-sizes", "32", "32", "--buffer-size", "1000", "--no-eval-process",
+            "--keep-checkpoint"]
+# kill at: inside --start-steps before any update, at --update-after's first block, mid-episode after both
+KILL_AT = {"start-steps": 70, "update-after": 100, "mid-episode": 330}
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """Each script's uninterrupted run of SCHEDULE: {script: (rows, final model, buffer)}."""
+    import ddpg
+    import td3
+    out = {}
+    for module in (sac, sarc, td3, ddpg):
+        logdir = tmp_path_factory.mktemp(module.__name__)
+        module.main(["--logdir", str(logdir), *SCHEDULE])
+        out[module.__name__] = finished_state(run_dir(logdir, "Pendulum-v1", module.__name__))
+    return out
+
+
+def finished_state(path):
+    model = torch.load(os.path.join(path, "final_model.pt"), weights_only=False)
+    buffer = torch.load(os.path.join(path, "checkpoint.pt"), weights_only=False)["buffer"]
+    return read_progress(path), model, buffer
+
+
+@pytest.mark.parametrize("when", list(KILL_AT))
+@pytest.mark.parametrize("script", ["sac", "sarc", "td3", "ddpg"])
+def test_resume_anywhere_in_the_schedule_equals_uninterrupted(tmp_path, monkeypatch, uninterrupted, script, when):
+    """Killed right after a checkpoint at KILL_AT[when], then rerun with --resume: the same rows,
+    replay buffer and final weights, bit for bit, as the run that was never stopped."""
+    import importlib
+    module = importlib.import_module(script)
+    at = KILL_AT[when]
+    real = runlib.Run.checkpoint
+
+    def checkpoint_then_die(self, t, *a, **k):
+        real(self, t, *a, **k)
+        if t == at:
+            raise Killed(t)
+    monkeypatch.setattr(runlib.Run, "checkpoint", checkpoint_then_die)
+    with pytest.raises(Killed):
+        module.main(["--logdir", str(tmp_path), *SCHEDULE, "--checkpoint-every", str(at)])
+    path = run_dir(tmp_path, "Pendulum-v1", script)
+    assert runlib.safe_load(os.path.join(path, "checkpoint.pt"))["t"] == at
+    monkeypatch.setattr(runlib.Run, "checkpoint", real)
+    module.main(["--logdir", str(tmp_path), *SCHEDULE, "--checkpoint-every", str(at), "--resume"])
+    rows, model, buffer = finished_state(path)
+    want_rows, want_model, want_buffer = uninterrupted[script]
+    assert rows == want_rows
+    for net in ("actor", "qf"):
+        for k, v in want_model[net].items():
+            assert torch.equal(model[net][k], v), (net, k)
+    assert buffer.keys() == want_buffer.keys()
+    for k, v in want_buffer.items():
+        assert torch.equal(torch.as_tensor(buffer[k]), torch.as_tensor(v)), k
