@@ -41,12 +41,38 @@ def read_progress(path, drop=WALL_CLOCK):
                 for row in csv.DictReader(f)]
 
 
+def event_files_in_written_order(path):
+    """The run directory's TensorBoard event files in the order they were written: by the time of
+    each file's first event, then by the writer's counter at the end of its name. Not by name:
+    two writers of one process in one second write `...1766.host.42.9` and `...1766.host.42.10`,
+    which sort the other way round."""
+    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+    files = [os.path.join(path, f) for f in os.listdir(path) if ".tfevents." in f]
+
+    def first_time(f):
+        return next(iter(EventFileLoader(f).Load())).wall_time
+
+    def counter(f):
+        tail = os.path.basename(f).rsplit(".", 1)[-1]
+        return int(tail) if tail.isdigit() else -1
+    return sorted(files, key=lambda f: (first_time(f), counter(f)))
+
+
 def tensorboard_scalars(path):
-    """{tag: [(step, value), ...]} from the run directory's TensorBoard events."""
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-    acc = EventAccumulator(path, size_guidance={"scalars": 0})
-    acc.Reload()
-    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+    """{tag: [(step, value), ...]} from the run directory's TensorBoard events, read file by file in
+    the order written; a resumed run's writer starts its file with a SessionLog START at its purge
+    step, which drops the earlier files' events at that step and after (as TensorBoard does)."""
+    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+    from tensorboard.compat.proto.event_pb2 import SessionLog
+    scalars = {}
+    for f in event_files_in_written_order(path):
+        for e in EventFileLoader(f).Load():
+            if e.HasField("session_log") and e.session_log.status == SessionLog.START:
+                scalars = {tag: [(s, v) for s, v in pts if s < e.step] for tag, pts in scalars.items()}
+            for v in e.summary.value:
+                value = v.simple_value if v.HasField("simple_value") else float(v.tensor.float_val[0])
+                scalars.setdefault(v.tag, []).append((e.step, value))
+    return {tag: pts for tag, pts in scalars.items() if pts}
 
 
 def random_batch(seed, obs_dim, act_dim, batch, low=-1.0, high=1.0):

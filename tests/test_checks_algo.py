@@ -10,6 +10,7 @@ import os
 import pickle
 import signal
 import sys
+import time
 
 import mujoco
 import numpy as np
@@ -474,3 +475,26 @@ def test_legacy_inertia_field_by_field(task):
         frame_moved = (not np.allclose(model.body_ipos[b], today.body_ipos[b], atol=1e-9) or
                        not np.allclose(np.abs(model.body_iquat[b]), np.abs(today.body_iquat[b]), atol=1e-6))
         assert frame_moved == (name in MOVED[task]), (name, model.body_ipos[b], today.body_ipos[b])
+
+
+def test_tensorboard_is_read_in_the_order_written_not_by_name(tmp_path):
+    """A run and its resume, written by one process in one second: the resumed writer's file ends
+    in .10, the first one's in .9 (the order in which the in-process resume test failed after nine
+    writers in its pytest worker). Read by name the resumed values come first and are purged by
+    the older file; read in the order written, the resume's values replace the run's from its
+    purge step on."""
+    from torch.utils.tensorboard import SummaryWriter
+    for purge, values in ((None, [1.0, 2.0, 3.0]), (2, [20.0, 30.0])):
+        w = SummaryWriter(str(tmp_path), purge_step=purge)
+        for step, v in zip(range(purge or 1, 4), values):
+            w.add_scalar("x", v, step)
+        w.close()
+        time.sleep(0.01)
+    files = sorted(os.listdir(tmp_path), key=lambda f: os.path.getmtime(tmp_path / f))
+    stamp = files[0].split(".")[3]
+    for f, n in zip(files, (9, 10)):  # the names one process gives its 10th and 11th writer in one second
+        parts = f.split(".")
+        parts[3], parts[-1] = stamp, str(n)
+        os.rename(tmp_path / f, tmp_path / ".".join(parts))
+    assert sorted(os.listdir(tmp_path))[0].endswith(".10")  # by name, the resume's file comes first
+    assert tensorboard_scalars(str(tmp_path))["x"] == [(1, 1.0), (2, 20.0), (3, 30.0)]
