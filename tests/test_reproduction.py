@@ -18,6 +18,7 @@ import board  # noqa: E402
 import sarc_gain  # noqa: E402
 import envs  # noqa: E402
 import stats  # noqa: E402
+import table  # noqa: E402
 from helpers import write_run  # noqa: E402
 
 DMC6 = ["walker-stand", "walker-walk", "finger-spin", "cheetah-run", "reacher-easy", "reacher-hard"]
@@ -369,3 +370,48 @@ def test_sarc_gain_picture_prints_no_task_name_over_another(tmp_path, monkeypatc
     # m's log axis labels its ticks as plain numbers (0.8, 1), not as mathtext powers of ten
     for labels in ticks:
         assert "1" in labels and all(re.fullmatch(r"\d+(\.\d+)?", t) for t in labels), labels
+
+
+def test_a_cell_is_marked_on_its_holm_p_not_its_raw_p(tmp_path):
+    """Four tests whose raw p's are all 0.03 (ours 27 above theirs, 3 seeds each, sd 10) and whose
+    Holm p's are all 4 x 0.03 = 0.12: board.py marks no cell and says 0 of 4; table.py --compare
+    bolds nothing either."""
+    base = [0.0, 10.0, 20.0]
+    p_raw = stats.welch([b + 27 for b in base], base)[1]
+    assert p_raw < 0.05 < min(1.0, 4 * p_raw)
+    tasks = ["walker-stand", "cheetah-run"]
+    ref = write_reference(tmp_path / "ref.csv", {(t, "sac"): [[b, b] for b in base] for t in tasks})
+    for t in tasks:
+        for seed, b in enumerate(base):
+            write_run(tmp_path / "main", t + "-legacyinertia", "sac", seed, [b + 27, b + 27])
+            write_run(tmp_path / "main", t + "-legacyinertia", "sarc", seed, [b + 27, b + 27])
+            write_run(tmp_path / "main", t + "-legacyinertia", "sac_other", seed, [b, b])
+    out = tmp_path / "board.md"
+    with contextlib.redirect_stdout(io.StringIO()):
+        board.main([str(tmp_path / "main"), "--algos", "sac", "--reference", str(ref), "--step", "4000", "8000",
+                    "--no-ranking", "--out", str(out)])
+    text = out.read_text()
+    assert "0 of 4 cells differ from the authors' (Holm-adjusted p < 0.05 over the 4 tests made" in text
+    cells = [line for line in text.splitlines() if line.startswith(("| Walker-Stand", "| Cheetah-Run"))]
+    assert len(cells) == 2 and all(line.count(f"| {board.fmt_p(p_raw)} |") == 2 and "**" not in line for line in cells)
+    with contextlib.redirect_stdout(io.StringIO()) as buf:
+        table.main([str(tmp_path / "main"), "--compare", "sarc", "sac_other", "--compare", "sac", "sac_other",
+                    "--step", "8000", "--stats", "--bootstrap", "200"])
+    compared = [line for line in buf.getvalue().splitlines() if line.startswith(("| Walker-Stand", "| Cheetah-Run"))
+                and "±" not in line]
+    assert len(compared) == 4 and all(f"| {board.fmt_p(p_raw)} | {board.fmt_p(4 * p_raw)} |" in r for r in compared)
+    assert not any("**" in r for r in compared)
+
+
+def test_the_committed_pybullet_board_verdict_is_what_its_command_gives_now(tmp_path):
+    """docs/pybullet/board_return.md regenerated from results/ (its command in
+    scripts/study_figures.sh) gives the verdict line that the committed table and docs/pybullet.md show."""
+    out = tmp_path / "board.md"
+    with contextlib.redirect_stdout(io.StringIO()):
+        board.main([str(ROOT / "results" / "pybullet_100k"), "--algos", "sac", "sarc", "--reference",
+                    str(ROOT / "results" / "reference" / "authors_curves.csv"),
+                    "--step", "40000", "100000", "--out", str(out)])
+    verdict = next(line for line in out.read_text().splitlines() if "cells differ" in line)
+    assert verdict.startswith("0 of 20 cells differ")
+    assert verdict in (ROOT / "docs" / "pybullet" / "board_return.md").read_text()
+    assert verdict in (ROOT / "docs" / "pybullet.md").read_text()
