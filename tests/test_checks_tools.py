@@ -254,3 +254,59 @@ def test_plot_draws_the_mean_and_a_band_of_one_sample_std(tmp_path, monkeypatch,
             np.testing.assert_allclose([ys.min(), ys.max()], [m - s, m + s], rtol=1e-12)
     assert ax.get_yscale() == ("log" if logy else "linear")
     matplotlib.pyplot.close(fig)
+
+
+# --- the statistics at their edges ------------------------------------------------------------------
+def test_probability_of_improvement_with_very_unequal_groups_against_a_plain_bootstrap():
+    """3 seeds of X against 8 of Y on each of two tasks, one task's X a runaway: each group is
+    resampled at its own size. Resampling Y with X's 3 draws widens the interval by about a
+    third; the tolerance is 5% of the width."""
+    rng = np.random.default_rng(7)
+    xs = [np.array([0.9, 0.1, 0.2]), rng.normal(0.5, 0.1, 3)]
+    ys = [rng.normal(0.3, 0.2, 8), rng.normal(0.45, 0.1, 8)]
+
+    def poi(groups):
+        won = [(x[:, :, None] > y[:, None, :]) + 0.5 * (x[:, :, None] == y[:, None, :])
+               for x, y in zip(groups[:2], groups[2:])]
+        return np.mean([w.mean(axis=(1, 2)) for w in won], axis=0)
+    point, lo, hi = stats.prob_improvement(xs, ys, n_boot=20_000)
+    by_hand = np.mean([np.mean([(a > b) + 0.5 * (a == b) for a in x for b in y]) for x, y in zip(xs, ys)])
+    assert point == pytest.approx(by_hand, abs=1e-12)
+    assert_interval_close((lo, hi), stratified_reference(poi, xs + ys, 20_000, 0.95, seed=11), 0.05)
+
+
+def test_iqm_cuts_a_quarter_from_each_end_where_other_trims_give_other_answers():
+    """12 scores: a quarter is 3 from each end, leaving 0, 1, 2, 3, 4, 5 (mean 2.5); a trim of 0.2
+    cuts 2 (mean 2.625), one of 0.125 cuts 1 (mean 7.1)."""
+    x = [0, 0, 0, 0, 1, 2, 3, 4, 5, 6, 50, 100]
+    assert stats.iqm(x) == pytest.approx(2.5)
+    assert np.mean(sorted(x)[2:-2]) == pytest.approx(2.625) and np.mean(sorted(x)[1:-1]) == pytest.approx(7.1)
+    point, lo, hi = stats.iqm_ci([np.array(x[:6], float), np.array(x[6:], float)], n_boot=500)
+    assert point == pytest.approx(2.5) and lo <= point <= hi
+
+
+def test_holm_on_ties_and_where_the_running_maximum_decides():
+    """Ties: (0.01, 0.01, 0.04) -> 0.03, 0.03 (0.01 x 3, then 0.01 x 2 raised to 0.03), 0.04.
+    Order: (0.04, 0.001, 0.03) -> 0.001 x 3 = 0.003; 0.03 x 2 = 0.06; 0.04 x 1 = 0.04, raised to
+    0.06 by the running maximum, so the first test is 0.06, not 0.04."""
+    np.testing.assert_allclose(stats.holm([0.01, 0.01, 0.04]), [0.03, 0.03, 0.04])
+    np.testing.assert_allclose(stats.holm([0.04, 0.001, 0.03]), [0.06, 0.003, 0.06])
+
+
+def test_plot_iqr_band_spans_the_quartiles(tmp_path, monkeypatch):
+    """Five seeds ending at 1, 2, 3, 4 and 100: the band runs from the 25th to the 75th
+    percentile, 2 to 4 (numpy's linear rule), and the std band from 22 - 43.6 to 22 + 43.6."""
+    from helpers import write_run
+    for s, v in enumerate([1.0, 2.0, 3.0, 4.0, 100.0]):
+        write_run(tmp_path / "r", "walker-stand", "sac", s, [0.0, v])
+    import matplotlib.axes
+    bands = []
+    real = matplotlib.axes.Axes.fill_between
+    monkeypatch.setattr(matplotlib.axes.Axes, "fill_between",
+                        lambda self, x, lo, hi, *a, **k: bands.append((list(lo), list(hi))) or real(self, x, lo, hi, *a, **k))
+    std = np.std([1.0, 2.0, 3.0, 4.0, 100.0], ddof=1)
+    for band, (lo, hi) in (("iqr", (2.0, 4.0)), ("std", (22.0 - std, 22.0 + std))):
+        bands.clear()
+        with contextlib.redirect_stdout(io.StringIO()):
+            plot.main([str(tmp_path / "r"), "--band", band, "--out", str(tmp_path / f"{band}.png")])
+        assert bands[0][0][-1] == pytest.approx(lo) and bands[0][1][-1] == pytest.approx(hi)
