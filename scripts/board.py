@@ -20,7 +20,6 @@ folder that stand in for a cell (fingerspin_legacy's 200k-step runs for table1_1
 cells) are listed under the board with what their configs share.
 """
 import argparse
-import json
 import os
 import sys
 import textwrap
@@ -153,11 +152,10 @@ def stand_ins(runs, first):
     from runlib import RESUMABLE_FLAGS  # lazily: runlib imports torch
 
     def settings(run):
-        path = os.path.join(run.path, "config.json")
-        if not os.path.isfile(path):
+        config = rundirs.read_config(run.path)
+        if config is None:
             return None
-        args = json.load(open(path))["args"]
-        return {k: v for k, v in args.items() if k not in RESUMABLE_FLAGS | {"env", "seed"}}
+        return {k: v for k, v in config["args"].items() if k not in RESUMABLE_FLAGS | {"env", "seed"}}
     base = os.path.abspath(first)
     inside = [os.path.abspath(r.path).startswith(base + os.sep) for r in runs]
     home = {}

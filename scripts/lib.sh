@@ -181,12 +181,20 @@ in_results() {
   return 1
 }
 
-# _result_reaches DIR [TOTAL_STEPS]: DIR holds config.json and a progress.csv to TOTAL_STEPS.
+# _result_reaches DIR [TOTAL_STEPS]: DIR holds a config.json that is JSON and a progress.csv to
+# TOTAL_STEPS. A progress.csv whose last line is cut off (no newline) or whose rows lack fields
+# reaches only as far as its whole rows; a broken file is named on stderr, and never counts.
 _result_reaches() {
   local last
   [[ -f $1/config.json && -f $1/progress.csv ]] || return 1
+  if ! "$PYTHON" -c 'import json, sys; json.load(open(sys.argv[1]))' "$1/config.json" 2>/dev/null; then
+    note "warning: $1/config.json is not JSON: the run there does not count as kept"; return 1
+  fi
   [[ -n ${2-} ]] || return 0
-  last=$(awk -F, 'NR > 1 && $2 != "" { s = $2 } END { print s + 0 }' "$1/progress.csv")
+  if [[ -n $(tail -c1 "$1/progress.csv") ]]; then
+    note "warning: $1/progress.csv ends in a cut-off line: the run there does not count as kept"; return 1
+  fi
+  last=$(awk -F, 'NR == 1 { n = NF; next } NF == n && $2 != "" { s = $2 } END { print s + 0 }' "$1/progress.csv")
   (( last >= $2 ))
 }
 

@@ -10,6 +10,7 @@ their discounted Monte-Carlo return; docs/design.md section 4 says how to read i
 """
 import csv
 import fnmatch
+import json
 import os
 import re
 import sys
@@ -58,11 +59,18 @@ def _num(text):
 
 
 def read_progress(path):
-    """progress.csv as {column: float array}; empty or non-numeric cells are NaN."""
+    """progress.csv as {column: float array}; empty or non-numeric cells are NaN. A last line
+    without its newline (a run killed while writing it, a copy cut short) is left out, with a
+    warning: its last number may be cut too."""
     with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        rows = [r for r in reader if r]
+        text = f.read()
+    if text and not text.endswith("\n"):
+        cut = text.rsplit("\n", 1)
+        print(f"warning: {path}: its last line is cut off ({cut[-1][:40]!r}...), left out", file=sys.stderr)
+        text = cut[0] + "\n" if len(cut) > 1 else ""
+    reader = csv.reader(text.splitlines())
+    header = next(reader, None)
+    rows = [r for r in reader if r]
     if not header:
         return {}
     data = {name: np.array([_num(r[i]) if i < len(r) else np.nan for r in rows], dtype=float)
@@ -70,6 +78,25 @@ def read_progress(path):
     if "q_s0a0" in data and "mc_return" in data:  # how far the critic's Q(s0, a0) sits above the episode's return
         data["q_gap"] = data["q_s0a0"] - data["mc_return"]
     return data
+
+
+def read_config(run_path):
+    """The run directory's config.json as a dict, or None with a one-line warning naming the file
+    where it is missing, not JSON, or not a run's config (no "args")."""
+    path = os.path.join(run_path, "config.json")
+    try:
+        with open(path) as f:
+            config = json.load(f)
+    except FileNotFoundError:
+        print(f"warning: {path} is missing", file=sys.stderr)
+        return None
+    except (OSError, ValueError) as e:
+        print(f"warning: {path} is not readable JSON ({e}), its settings are left out", file=sys.stderr)
+        return None
+    if not isinstance(config, dict) or not isinstance(config.get("args"), dict):
+        print(f"warning: {path} holds no run's args, its settings are left out", file=sys.stderr)
+        return None
+    return config
 
 
 def find_run_dirs(logdirs):

@@ -3,7 +3,9 @@ makes the id, as gymnasium.make does, in the four scripts and the sweep. tests/t
 a module: Tiny-v0, a 2-D point task whose registration limits episodes to 50 steps."""
 import os
 import subprocess
+import sys
 
+import numpy as np
 import pytest
 import torch
 
@@ -36,11 +38,23 @@ def test_sac_trains_on_an_env_from_a_module_as_a_user_runs_it(tmp_path):
         assert 1 <= row["test_ep_len"] <= LIMIT
 
 
-@pytest.mark.parametrize("module", [sarc, td3, ddpg], ids=lambda m: m.__name__)
-def test_every_script_accepts_an_env_from_a_module(tmp_path, module):
+@pytest.mark.parametrize("module", [sac, sarc, td3, ddpg], ids=lambda m: m.__name__)
+def test_every_script_trains_on_an_env_from_a_module(tmp_path, module):
+    """The run trained on Tiny-v0 itself: gradient steps were taken (a finite critic loss, an actor
+    that moved from its seeded start), the training episodes logged are the env's (at most 50
+    steps, rewards in [-BOUND, 0] a step), and the test episode ran in the same env."""
     module.main(["--logdir", str(tmp_path), "--env", TINY_ENV, *TINY, "--total-steps", "200"])
-    rows = read_progress(run_dir(tmp_path, TINY_ENV, module.__name__))
+    path = run_dir(tmp_path, TINY_ENV, module.__name__)
+    rows = read_progress(path)
     assert [r["step"] for r in rows] == [200] and -LIMIT * BOUND <= rows[0]["test_return"] <= 0
+    assert rows[0]["qf_loss"] is not None and 0 < rows[0]["qf_loss"] < float("inf")
+    assert 1 <= rows[0]["ep_len"] <= LIMIT and -rows[0]["ep_len"] * BOUND <= rows[0]["ep_return"] <= 0
+    assert 1 <= rows[0]["test_ep_len"] <= LIMIT
+    final = torch.load(os.path.join(path, "final_model.pt"), weights_only=False)["actor"]
+    torch.manual_seed(0)  # the run's seed: its actor as built before training
+    start = module.Agent(2, 2, -np.ones(2, np.float32), np.ones(2, np.float32), module.parse_args([]),
+                         torch.device("cpu")).actor.state_dict()
+    assert start.keys() == final.keys() and any(not torch.equal(start[k], final[k]) for k in start)
 
 
 @pytest.mark.parametrize("env,named", [
@@ -55,9 +69,10 @@ def test_bad_module_or_id_is_one_line_exit_2(tmp_path, env, named):
 
 
 def test_sweep_runs_an_env_from_a_module(tmp_path):
+    # the interpreter running the tests runs the scripts, whatever `python` on PATH is
     p = subprocess.run(["bash", os.path.join(ROOT, "scripts", "sweep.sh"), "--algos", "sac", "--envs", TINY_ENV,
                         "--seeds", "0", "--jobs", "1", "--logdir", str(tmp_path), "--", *TINY, "--total-steps", "200"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+                       cwd=ROOT, capture_output=True, text=True, timeout=300, env=dict(os.environ, PYTHON=sys.executable))
     assert p.returncode == 0 and "1 runs: 1 done" in p.stdout, p.stdout + p.stderr
     assert [r["step"] for r in read_progress(run_dir(tmp_path, TINY_ENV, "sac"))] == [200]
 

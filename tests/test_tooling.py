@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = ROOT / "scripts"
 sys.path.insert(0, str(SCRIPTS))
 
+import board  # noqa: E402
 import plot  # noqa: E402
 import runs as rundirs  # noqa: E402
 import stats  # noqa: E402
@@ -241,6 +242,50 @@ def test_sweep_results_keeps_finished_runs_and_skips_them(fake_dir, tmp_path):
     kept = tmp_path / "res" / "fingerspin" / "finger-spin__sac__s0" / "progress.csv"
     assert kept.read_text().splitlines()[-1].split(",")[1] == "4000"
     assert not list((tmp_path / "res" / "fingerspin").glob("*.tmp.*"))
+
+
+def test_sweep_does_not_count_a_broken_results_copy_as_kept(fake_dir, tmp_path):
+    """A kept progress.csv cut off mid-line (its last row's step field whole, the rest cut) or a
+    config.json that is not JSON: the run is not counted as complete, and the warning names the file."""
+    args = ["--preset", "fingerspin", "--seeds", "0", "--results", "res", "--", *FAKE_TINY]
+    r = sh("sweep.sh", *args, cwd=tmp_path, scripts_dir=fake_dir)
+    assert r.returncode == 0 and "2 runs: 2 done" in r.stdout, r.stdout + r.stderr
+    shutil.rmtree(tmp_path / "runs")
+    kept = tmp_path / "res" / "fingerspin"
+    csv_path = kept / "finger-spin__sac__s0" / "progress.csv"
+    text = csv_path.read_text()
+    last = text.rstrip("\n").splitlines()[-1]
+    csv_path.write_text(text.rstrip("\n")[: len(text.rstrip("\n")) - len(last)] + ",".join(last.split(",")[:3]))
+    (kept / "finger-spin__sarc__s0" / "config.json").write_text("{not json")
+    r = sh("sweep.sh", *args[:-len(FAKE_TINY) - 1], "--dry-run", "--", *FAKE_TINY, cwd=tmp_path, scripts_dir=fake_dir)
+    assert "2 runs: 2 to run, 0 complete" in r.stderr, r.stderr
+    assert f"warning: {csv_path} ends in a cut-off line" in r.stderr
+    assert f"warning: {kept / 'finger-spin__sarc__s0' / 'config.json'} is not JSON" in r.stderr
+
+
+def test_tools_on_broken_run_files_warn_in_one_line_naming_the_file(tmp_path):
+    """progress.csv cut off mid-line, an empty one, a config.json that is not JSON, none at all:
+    table.py and plot.py read the rest, board.py names the configs it cannot read; no traceback."""
+    runs = tmp_path / "runs"
+    for seed in range(4):
+        write_run(runs, "walker-stand", "sarc", seed, [100.0 + seed, 200.0 + seed])
+    cut = runs / "walker-stand__sarc__s0" / "progress.csv"
+    cut.write_text(cut.read_text().rstrip("\n")[:-4])  # the last row's last numbers cut
+    (runs / "walker-stand__sarc__s1" / "progress.csv").write_text("")
+    (runs / "walker-stand__sarc__s2" / "config.json").write_text("{not json")
+    code, out, err = call(table.main, runs, "--step", "8000")
+    assert code == 0 and "Traceback" not in err
+    assert f"warning: {cut}: its last line is cut off" in err and "progress.csv has no epoch yet, skipped" in err
+    assert "| Walker-Stand | **202.5 ± 0.7** (2) |" in out  # seeds 2 and 3; seed 0 reached 4000 only
+    code, out, err = call(plot.main, runs, "--out", tmp_path / "f.png")
+    assert code == 0 and "Traceback" not in err and f"{cut}: its last line is cut off" in err
+    other = tmp_path / "other"
+    write_run(other, "walker-stand", "sarc", 9, [1.0, 2.0])
+    ref = write_reference(tmp_path / "ref.csv")
+    code, out, err = call(board.main, runs, other, "--reference", ref, "--step", "8000", "--out", tmp_path / "b.md")
+    assert code == 0 and "Traceback" not in err, err
+    assert f"warning: {runs / 'walker-stand__sarc__s2' / 'config.json'} is not readable JSON" in err
+    assert f"warning: {runs / 'walker-stand__sarc__s3' / 'config.json'} is missing" in err
 
 
 def test_sweep_results_copies_a_complete_run_that_was_never_copied(fake_dir, tmp_path):

@@ -22,7 +22,6 @@ log the same AverageEpRet to every digit (their DMC runs: dmc2gym seeds every ta
 runs with a stream each log different ones.
 """
 import argparse
-import json
 import os
 import sys
 
@@ -100,12 +99,9 @@ def load_ours(logdirs):
     dirs = [d for d in logdirs if os.path.isdir(d)]
     runs = rundirs.load_runs(dirs, envs=["*Bullet*"]) if dirs else []
     for r in runs:
-        try:
-            with open(os.path.join(r.path, "config.json")) as f:
-                a = json.load(f)["args"]
-            r.stream = a.get("env_seed") if a.get("env_seed") is not None else f"own {a.get('seed', r.seed)}"
-        except (OSError, ValueError, KeyError):
-            r.stream = None
+        config = rundirs.read_config(r.path)
+        a = config["args"] if config is not None else None
+        r.stream = None if a is None else a.get("env_seed") if a.get("env_seed") is not None else f"own {a.get('seed', r.seed)}"
     return runs
 
 
