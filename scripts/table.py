@@ -239,9 +239,10 @@ def ci_text(out, lo, hi, groups, digits=1):
     return out.text(f"[{fmt_num(lo, digits)}, {fmt_num(hi, digits)}]")
 
 
-FEW_RUNS = ("A seed-resampling interval from 2 to 4 runs a side is rough: the resampled mean of n runs takes few "
-            "distinct values (3 for 2 runs, 10 for 3, 35 for 4) and its variance is (n − 1)/n of s²/n, so the "
-            "interval understates the uncertainty")
+# the reason, once: docs/methods.md (the resampled mean of n runs takes few distinct values and
+# its variance is (n - 1)/n of s^2/n)
+FEW_RUNS = ("A seed-resampling interval from 2 to 4 runs a side is rough: it understates the uncertainty "
+            "(docs/methods.md)")
 
 
 def one_run_notes(rows):

@@ -223,3 +223,20 @@ def test_readme_first_screen_says_what_sarc_is_then_two_commands_then_the_findin
     assert "pulls the critic" in purpose and "converge faster" in purpose  # what the term is for
     swapped = text.replace("**What we found**", "@@").replace("**The kink.**", "**What we found**").replace("@@", "**The kink.**")
     assert readme_first_screen_order(swapped) != sorted(readme_first_screen_order(swapped))  # the check can fail
+
+
+RESULTS_PAGES = ["autotune6.md", "claims.md", "long_horizon.md", "pybullet.md", "reproduction.md", "results.md"]
+
+
+@pytest.mark.parametrize("page", RESULTS_PAGES)
+def test_results_page_links_the_methods_page(page):
+    """The tests are explained once, in docs/methods.md, and each results page points there."""
+    assert "](methods.md)" in (ROOT / "docs" / page).read_text()
+
+
+def test_readme_says_how_to_install_the_cpu_build_of_torch():
+    """A plain pip install of torch on a machine without a local CPU wheel fetches a CUDA build."""
+    readme = (ROOT / "README.md").read_text()
+    assert "pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu" in readme
+    pinned = re.search(r"^torch==(\S+)", (ROOT / "requirements.txt").read_text(), flags=re.M).group(1)
+    assert f"torch=={pinned} --index-url" in readme  # the same version as requirements.txt pins

@@ -9,6 +9,7 @@ table (--out FILE, default stdout); scripts/study_figures.sh runs them.
     python scripts/analysis/results_tests.py ours-theirs results/mechanism:walker-stand results/fingerspin:finger-spin
     python scripts/analysis/results_tests.py dod results/autotune6 results/autotune --task cheetah-run
     python scripts/analysis/results_tests.py power --n 5 --d 1 2
+    python scripts/analysis/results_tests.py detectable --n 5 --tests 1 8 46
 
 ablations: each variant − the baseline exp (default sac) per task, test return at --step.
 physics: the same exp on the old inertia (OLD's TASK-legacyinertia) − today's physics (TODAY's TASK).
@@ -17,6 +18,8 @@ ours-theirs: FOLDER:TASK against the authors' curves of that task, per algorithm
     the 95% Welch interval of ours − theirs.
 dod: (a − b) in OLD − (a − b) in TODAY for one task (exps a and b, default sarc_autotune and
     sac_autotune), Welch-Satterthwaite's degrees of freedom over the four groups (stats.diff_of_diffs).
+detectable: the difference such a test detects with 80% power as the smallest p of a Holm family
+    of m tests (level 0.05 / m), per m.
 power: the power of a two-sided two-sample t-test at 5% with n seeds a side, for true differences
     of d standard deviations (the noncentral t).
 """
@@ -124,7 +127,47 @@ def power(n, d, level=0.05):
     standard deviations: P(|T| > t_crit) with T noncentral t, df 2n − 2, noncentrality d √(n/2)."""
     df, nc = 2 * n - 2, d * np.sqrt(n / 2)
     t = sps.t.ppf(1 - level / 2, df)
-    return float(sps.nct.sf(t, df, nc) + sps.nct.cdf(-t, df, nc))
+    # the far tail's cdf is NaN for a large noncentrality, where it is 0
+    return float(sps.nct.sf(t, df, nc) + np.nan_to_num(sps.nct.cdf(-t, df, nc)))
+
+
+def detectable(n, level=0.05, target=0.8):
+    """The true difference, in standard deviations, that the test detects with probability target."""
+    from scipy.optimize import brentq
+    return float(brentq(lambda d: power(n, d, level) - target, 1e-3, 10))
+
+
+def detectable_table(args):
+    if args.plot:
+        power_figure(args.n, args.tests, args.plot)
+    rows = [[str(m), f"{0.05 / m:.4g}", f"{detectable(args.n, 0.05 / m):.2f}"] for m in args.tests]
+    return Markdown().table(
+        f"The true difference (in standard deviations of a cell) that a two-sided t-test of {args.n} against "
+        f"{args.n} seeds detects with 80% power where it is its Holm family's smallest p (level 0.05 / m, Holm's "
+        f"strictest step); Welch's test, which the pages use, has a little less power",
+        ["tests in the family (m)", "level", "difference detected with 80% power"], rows)
+
+
+def power_figure(n, tests, path):
+    """Power against the true difference for the smallest, a middle and the largest Holm family
+    size m of tests (level 0.05 / m)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import plot
+    fig, ax = plt.subplots(figsize=(5.2, 3.2))
+    d = np.linspace(0, 6, 121)
+    drawn = sorted({tests[0], tests[len(tests) // 2], tests[-1]})
+    for m, colour, style in zip(drawn, plot.OTHER_COLORS, plot.LINESTYLES):
+        ax.plot(d, [power(n, x, 0.05 / m) for x in d], color=colour, linestyle=style, linewidth=1.6, label=f"m = {m}")
+    ax.axhline(0.8, color="#888888", linewidth=0.8, linestyle=":")
+    ax.set_xlabel("true difference (standard deviations of a cell)")
+    ax.set_ylabel("power")
+    ax.set_title(f"Two-sided t-test, {n} against {n} seeds, at level 0.05 / m", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    plot.save(fig, os.path.splitext(path)[0], dpi=130)
 
 
 def power_table(args):
@@ -170,13 +213,17 @@ def main(argv=None):
     s = sub.add_parser("power", help="power of n against n seeds")
     s.add_argument("--n", type=int, default=5)
     s.add_argument("--d", type=float, nargs="+", default=[1.0, 2.0])
+    s = sub.add_parser("detectable", help="the difference n against n seeds detects with 80%% power, per Holm family size")
+    s.add_argument("--n", type=int, default=5)
+    s.add_argument("--tests", type=int, nargs="+", default=[1], metavar="M")
+    s.add_argument("--plot", metavar="FILE", help="also draw power against the difference per m (FILE.png, .pdf)")
     for s in sub.choices.values():
         s.add_argument("--out", help="write the table here (default: stdout)")
     args = p.parse_args(argv)
-    if args.cmd == "power" and args.n < 2:
+    if args.cmd in ("power", "detectable") and args.n < 2:
         p.error("--n must be at least 2")
     text = {"ablations": ablations, "physics": physics, "seeds": seeds, "ours-theirs": ours_theirs, "dod": dod,
-            "power": power_table}[args.cmd](args)
+            "power": power_table, "detectable": detectable_table}[args.cmd](args)
     emit(text, args.out)
 
 
