@@ -223,6 +223,9 @@ python scripts/analysis/long_horizon.py status $LR --out $LH/status.md
 # docs/methods.md: what n = 5 a side can detect, alone and as the first test of a Holm family
 mkdir -p docs/methods
 python scripts/analysis/results_tests.py detectable --n 5 --tests 1 2 4 8 20 46 55 57 --plot docs/methods/power.png --out docs/methods/power.md
+# docs/speed.md and the README: what runs cost at the speeds the kept runs measured
+mkdir -p docs/speed
+python scripts/analysis/costs.py $T $FL $PBR --out docs/speed/costs.md
 # Put each table into its page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md, docs/claims.md and the appendix pages docs/appendix/), between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'
 import re
@@ -231,7 +234,7 @@ def fill(m):
     return f"{m.group(0).split('-->')[0]}-->\n{body}\n<!-- end table -->"
 import glob
 for page in ["docs/results.md", "docs/reproduction.md", "docs/autotune6.md", "docs/pybullet.md", "docs/claims.md",
-             "docs/long_horizon.md", "docs/methods.md", *sorted(glob.glob("docs/appendix/*.md"))]:
+             "docs/long_horizon.md", "docs/methods.md", "docs/speed.md", *sorted(glob.glob("docs/appendix/*.md"))]:
     text = open(page).read()
     new = re.sub(r"<!-- table: (\S+) -->.*?<!-- end table -->", fill, text, flags=re.S)
     open(page, "w").write(new)

@@ -240,3 +240,22 @@ def test_readme_says_how_to_install_the_cpu_build_of_torch():
     assert "pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu" in readme
     pinned = re.search(r"^torch==(\S+)", (ROOT / "requirements.txt").read_text(), flags=re.M).group(1)
     assert f"torch=={pinned} --index-url" in readme  # the same version as requirements.txt pins
+
+
+def test_readme_cost_table_is_the_measured_speeds_hours():
+    """The README's CPU-hours of the paper's presets and the speeds it quotes are what
+    scripts/analysis/costs.py computes from the kept 100k runs' own time columns."""
+    import sys
+    sys.path.insert(0, str(ROOT / "scripts" / "analysis"))
+    import costs
+    sps = costs.speeds([str(ROOT / "results" / d) for d in ("table1_100k", "fingerspin_legacy", "pybullet_100k")])
+    hours = costs.preset_hours(sps)
+    readme = (ROOT / "README.md").read_text()
+    for name, h in hours.items():
+        row = re.search(rf"^\| `{name}` \|.*\| ([\d,]+) \|$", readme, flags=re.M)
+        assert row and row.group(1) == f"{h:,.0f}", (name, row and row.group(1), h)
+    total = re.search(r"^\| all six \|.*\| ([\d,]+) \|$", readme, flags=re.M).group(1)
+    assert total == f"{sum(hours.values()):,.0f}"
+    quoted = re.search(r"DMC: SARC (\d+), SAC (\d+), TD3 (\d+), DDPG (\d+) steps/s; PyBullet: SARC (\d+), SAC (\d+)", readme)
+    want = [sps[(a, "DMC")][0] for a in ("sarc", "sac", "td3", "ddpg")] + [sps[(a, "PyBullet")][0] for a in ("sarc", "sac")]
+    assert [int(x) for x in quoted.groups()] == [round(w) for w in want]
