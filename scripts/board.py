@@ -191,7 +191,7 @@ def forest(groups, ref, metric, step, differ, n_tests, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from plot import COLORS
+    from plot import COLORS, DARK_NEUTRAL, NEUTRAL
     ours, theirs = both_sides(groups, ref, metric, step)
     panels, drawn = [], []
     for env in rundirs.envs_of(groups):
@@ -209,13 +209,13 @@ def forest(groups, ref, metric, step, differ, n_tests, path):
             lo, hi = stats.welch_ci(o.values, t.values)
             hit = ((env, e), step) in differ
             drawn.append((env, e, d, lo, hi, hit))
-            colour = COLORS.get(rundirs.family(e) or "", "#555555")
+            colour = COLORS.get(rundirs.family(e) or "", DARK_NEUTRAL)
             if np.isfinite(lo):
                 ax.errorbar(d, y, xerr=[[d - lo], [hi - d]], fmt="none", ecolor=colour, capsize=3, lw=1.5)
             ax.plot(d, y, "D", ms=7, color=colour, mfc=colour if hit else "white", mew=1.5)
             if hit:
                 ax.annotate("*", (d, y), xytext=(0, 5), textcoords="offset points", ha="center", fontsize=14)
-        ax.axvline(0, color="#888888", lw=0.8)
+        ax.axvline(0, color=NEUTRAL, lw=0.8)
         ax.set_yticks(range(len(cells)), [rundirs.exp_label(e) for e, _, _ in cells])
         ax.set_ylim(len(cells) - 0.5, -0.7)
         ax.set_title(rundirs.env_label(env), fontsize=10)

@@ -33,8 +33,15 @@ from matplotlib.ticker import FuncFormatter  # noqa: E402
 
 import runs as rundirs  # noqa: E402
 
-COLORS = {"sarc": "#d62728", "sac": "#228b22", "td3": "#9932cc", "ddpg": "#1f4fd8", "sac_delayed": "#ff8c00"}
-OTHER_COLORS = ["#555555", "#8c564b", "#17becf", "#bcbd22", "#e377c2"]
+# One colour-blind-safe palette for every figure of the repository (Okabe and Ito's eight colours),
+# the same colour for the same algorithm everywhere: every script that draws takes its colours here.
+PALETTE = {"vermillion": "#D55E00", "bluish green": "#009E73", "reddish purple": "#CC79A7", "blue": "#0072B2",
+           "orange": "#E69F00", "sky blue": "#56B4E9", "yellow": "#F0E442", "black": "#000000"}
+COLORS = {"sarc": PALETTE["vermillion"], "sac": PALETTE["bluish green"], "td3": PALETTE["reddish purple"],
+          "ddpg": PALETTE["blue"], "sac_delayed": PALETTE["orange"]}
+OTHER_COLORS = [PALETTE["sky blue"], PALETTE["black"], PALETTE["yellow"]]
+NEUTRAL = "#888888"  # zero lines and guides; not a series
+DARK_NEUTRAL = "#555555"  # a series that is no algorithm of ours (markers of the authors' side)
 # "--" is the authors' (--reference): a variant of ours never takes it
 LINESTYLES = ["-", ":", "-.", (0, (5, 1, 1, 1)), (0, (3, 1, 1, 1, 1, 1))]
 METRIC_LABELS = {"test_return": "test return", "q_error": "Q-error", "qf_values": "mean Q (training minibatches)",
@@ -106,6 +113,10 @@ def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=Non
         ax.set_visible(False)
 
     def centre_band(values):
+        if band == "geo":  # the geometric mean the Q-error tables test, and x/÷ the geometric std
+            logs = np.log10(np.asarray(values, float))
+            mid, spread = rundirs.mean_std(logs)
+            return 10 ** mid, 10 ** (mid - spread), 10 ** (mid + spread)
         if band == "iqr":
             q25, med, q75 = (np.percentile(values, q, axis=0) for q in (25, 50, 75))
             return med, q25, q75
@@ -181,8 +192,9 @@ def main(argv=None):
                    "results/reference/authors_curves.csv (the authors' released runs)")
     p.add_argument("--sharey", action="store_true", help="every panel on one y range (panels of one quantity "
                    "read side by side)")
-    p.add_argument("--band", choices=("std", "iqr"), default="std", help="std: mean and +-1 std over seeds; iqr: "
-                   "median and 25-75%% quantiles, which one runaway seed cannot stretch")
+    p.add_argument("--band", choices=("std", "iqr", "geo"), default="std", help="std: mean and +-1 std over seeds; iqr: "
+                   "median and 25-75%% quantiles, which one runaway seed cannot stretch; geo: geometric mean and x/÷ "
+                   "the geometric std (a positive metric such as q_error, tested on log10)")
     args = p.parse_args(argv)
     try:
         runs = rundirs.load_runs(args.logdirs, args.envs, args.algos)

@@ -261,14 +261,18 @@ def variant(exp):
 
 
 def exp_label(exp):
-    """Display name: sarc -> SARC, sac_delayed -> delayed SAC, sarc_alpha0.1 -> SARC α=0.1,
-    sac_400x300 -> SAC 400×300; unknown names stay as they are."""
+    """Display name: sarc -> SARC, sac_delayed -> delayed SAC, sarc_alpha0.1 -> SARC α = 0.1,
+    sarc_kappa1 -> SARC κ = 1, sac_400x300 -> SAC 400×300, sarc_kink0, sac_push2 and _envseedN in
+    words; unknown names stay as they are."""
     fam = family(exp)
     if fam is None:
         return exp
     var = variant(exp)
-    var = re.sub(r"^alpha([0-9.]+)$", r"α=\1", var)
-    var = re.sub(r"^(\d+)x(\d+)$", r"\1×\2", var)
+    # legends and tables in words: κ = 1, not kappa1
+    for pattern, words in ((r"^alpha([0-9.]+)$", r"α = \1"), (r"^kappa([0-9.]+)$", r"κ = \1"), (r"^(\d+)x(\d+)$", r"\1×\2"),
+                           (r"^kink0$", "kink derivative 0"), (r"^push(\d+)$", r"push C = \1"),
+                           (r"^envseed(\d+)$", r"env seed \1")):
+        var = re.sub(pattern, words, var)
     return f"{FAMILIES[fam]} {var}".strip()
 
 

@@ -202,7 +202,7 @@ mkdir -p "$CL"
 python scripts/analysis/claims.py qerror-authors --episodes 10 --plot $CL/qerror_authors.png --csv $CL/qerror_authors.csv \
     --per-agent $CL/qerror_each.md --out $CL/qerror_authors.md
 python scripts/plot.py $T $FL $DL --envs 'walker-stand*' 'finger-spin*' 'cheetah-run*' --algos sac sarc sac_delayed \
-    --metric q_error --logy --out $CL/qerror_runs.png
+    --metric q_error --logy --band geo --out $CL/qerror_runs.png
 python scripts/analysis/claims.py qerror $T $FL $DL --step 40000 100000 200000 --out $CL/qerror_runs.md
 if [[ -d $DL ]]; then
   python scripts/plot.py $T $FL $DL --envs 'walker-stand*' 'finger-spin*' 'cheetah-run*' --algos sac sarc sac_delayed \
@@ -220,6 +220,10 @@ LR=results/long_500k
 mkdir -p "$LH"
 python scripts/analysis/long_horizon.py authors $REF --ours $T $FL $PBR --out $LH/authors.md --plot $LH/authors_gap.png
 python scripts/analysis/long_horizon.py status $LR --out $LH/status.md
+# docs/algorithms.md: the four scripts' returns at 100k beside the authors', and Fig. 1's layout
+mkdir -p docs/algorithms
+python scripts/table.py $T $FL --algos sarc sac td3 ddpg --step 100000 --reference $REF --beside --out docs/algorithms/returns_100k.md
+python scripts/plot.py $T $FL --algos sarc sac td3 ddpg --max-step 100000 --cols 3 --out docs/algorithms/table1_100k.png
 # docs/methods.md: what n = 5 a side can detect, alone and as the first test of a Holm family
 mkdir -p docs/methods
 python scripts/analysis/results_tests.py detectable --n 5 --tests 1 2 4 8 20 46 55 57 --plot docs/methods/power.png --out docs/methods/power.md
@@ -234,7 +238,7 @@ def fill(m):
     return f"{m.group(0).split('-->')[0]}-->\n{body}\n<!-- end table -->"
 import glob
 for page in ["docs/results.md", "docs/reproduction.md", "docs/autotune6.md", "docs/pybullet.md", "docs/claims.md",
-             "docs/long_horizon.md", "docs/methods.md", "docs/speed.md", *sorted(glob.glob("docs/appendix/*.md"))]:
+             "docs/long_horizon.md", "docs/methods.md", "docs/speed.md", "docs/algorithms.md", *sorted(glob.glob("docs/appendix/*.md"))]:
     text = open(page).read()
     new = re.sub(r"<!-- table: (\S+) -->.*?<!-- end table -->", fill, text, flags=re.S)
     open(page, "w").write(new)

@@ -146,13 +146,16 @@ class Latex:
         return "\n".join(lines)
 
 
-def results_table(cells, envs, exps, out, metric, paper, final=True):
-    """The main table: one row per task, a column per exp name (+ the paper's where it has one)."""
+def results_table(cells, envs, exps, out, metric, paper, final=True, beside=None):
+    """The main table: one row per task, a column per exp name (+ the paper's where it has one;
+    + the reference's cell of the same name at the same step with beside, untested)."""
     lower = metric == "q_error"
     paper_cols = [e for e in exps if paper and any(paper_results.paper_value(env, e) is not None for env in envs)]
     header = ["Task"]
     for e in exps:
         header.append(rundirs.exp_label(e))
+        if beside is not None:
+            header.append(rundirs.exp_label(e) + " (authors')")
         if e in paper_cols:
             header.append(rundirs.exp_label(e) + " (paper)")
     rows, uneven = [], False
@@ -170,6 +173,9 @@ def results_table(cells, envs, exps, out, metric, paper, final=True):
                 mark = out.text("†") if c.uneven else ""
                 uneven |= c.uneven
                 row.append(f"{s} ({c.n}){mark}")
+            if beside is not None:
+                theirs = beside.get((rundirs.reference_task(env), e))
+                row.append("–" if theirs is None else f"{out.text(mean_std_text(theirs))} ({theirs.n})")
             if e in paper_cols:
                 v = paper_results.paper_value(env, e)
                 s = fmt_num(v, 2)
@@ -179,7 +185,8 @@ def results_table(cells, envs, exps, out, metric, paper, final=True):
     at = (f"at step {int(all_steps[0]):,}" if all_steps.min() == all_steps.max()
           else f"at each run's last epoch (steps {int(all_steps.min()):,}–{int(all_steps.max()):,})")
     caption = (f"{'Final ' if final else ''}{metric} {at}: mean ± std over seeds (n seeds); best mean per row in bold"
-               + ("; paper: its Table 1 / Appendix A, bold as printed" if paper_cols else ""))
+               + ("; paper: its Table 1 / Appendix A, bold as printed" if paper_cols else "")
+               + ("; beside each, the authors' runs at the same step (no test here)" if beside is not None else ""))
     notes = ["† these seeds ended at different steps; each seed's last epoch is used"] if uneven else []
     return out.table(caption, header, rows, notes)
 
@@ -369,6 +376,8 @@ def main(argv=None):
                    "(one table each) instead of each run's last epoch")
     p.add_argument("--reference", metavar="FILE", help="compare with the runs of a reference file, e.g. "
                    "results/reference/authors_curves.csv (the authors' released runs), at the same steps")
+    p.add_argument("--beside", action="store_true", help="with --reference and --step: the authors' cell beside each "
+                   "of ours in the main table, instead of the tested comparison table")
     p.add_argument("--against", nargs="+", metavar="ALGO", help="with --reference: test every exp name against "
                    "the reference runs of these algorithms (default: each against the one of its own name)")
     p.add_argument("--digits", type=int, default=1, help="decimals of the means and stds (e.g. 4 for alpha)")
@@ -396,8 +405,9 @@ def main(argv=None):
                     parts.append(out.note(f"(no run has step {step:,})"))
                     continue
                 parts.append(results_table(cells, rundirs.envs_of(cells), rundirs.exps_of(cells), out, args.metric,
-                                           args.paper, final=step is None))
-                if ref is not None:
+                                           args.paper, final=step is None,
+                                           beside=summarise(ref, args.metric, step) if args.beside and step else None))
+                if ref is not None and not args.beside:
                     # without --step: the reference at the step our runs ended at, when they all end there
                     ends = {float(s) for c in cells.values() for s in c.steps}
                     at = step if step is not None else (int(ends.pop()) if len(ends) == 1 else None)

@@ -310,3 +310,18 @@ def test_plot_iqr_band_spans_the_quartiles(tmp_path, monkeypatch):
         with contextlib.redirect_stdout(io.StringIO()):
             plot.main([str(tmp_path / "r"), "--band", band, "--out", str(tmp_path / f"{band}.png")])
         assert bands[0][0][-1] == pytest.approx(lo) and bands[0][1][-1] == pytest.approx(hi)
+
+
+def test_every_figure_takes_its_colours_from_the_one_palette():
+    """No script that draws writes a colour of its own: hex colours appear in scripts/plot.py alone,
+    and each of its series colours is one of Okabe and Ito's eight (colour-blind safe), one per
+    algorithm family, none shared."""
+    import re
+    scripts = [p for p in (ROOT / "scripts").rglob("*.py") if p.name != "plot.py"]
+    found = {str(p.relative_to(ROOT)): re.findall(r"#[0-9a-fA-F]{6}\b", p.read_text()) for p in scripts}
+    assert not {k: v for k, v in found.items() if v}, found
+    okabe_ito = {"#E69F00", "#56B4E9", "#009E73", "#F0E442", "#0072B2", "#D55E00", "#CC79A7", "#000000"}
+    assert set(plot.PALETTE.values()) == okabe_ito
+    series = list(plot.COLORS.values()) + plot.OTHER_COLORS
+    assert set(series) <= okabe_ito and len(set(series)) == len(series)
+    assert plot.COLORS["sarc"] == plot.PALETTE["vermillion"] and plot.COLORS["sac"] == plot.PALETTE["bluish green"]

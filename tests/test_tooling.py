@@ -520,8 +520,10 @@ def test_find_load_group_align(tmp_path):
 def test_names_and_orders():
     assert [rundirs.family(e) for e in ("sarc", "sarc_alpha0.1", "sac_delayed", "sac_400x300", "td3", "ddpg", "ppo")] == [
         "sarc", "sarc", "sac_delayed", "sac", "td3", "ddpg", None]
-    assert [rundirs.exp_label(e) for e in ("sarc", "sac_delayed", "sarc_alpha0.4", "sac_400x300", "mine")] == [
-        "SARC", "delayed SAC", "SARC α=0.4", "SAC 400×300", "mine"]
+    assert [rundirs.exp_label(e) for e in ("sarc", "sac_delayed", "sarc_alpha0.4", "sac_400x300", "mine", "sarc_kappa1",
+                                           "sac_push2", "sarc_kink0", "sac_envseed1")] == [
+        "SARC", "delayed SAC", "SARC α = 0.4", "SAC 400×300", "mine", "SARC κ = 1", "SAC push C = 2",
+        "SARC kink derivative 0", "SAC env seed 1"]
     assert rundirs.env_label("ball_in_cup-catch") == "Ball_in_cup-Catch" and rundirs.env_label("Pendulum-v1") == "Pendulum-v1"
     assert sorted(["sarc", "sac", "ddpg", "td3", "sac_delayed"], key=rundirs.exp_key) == [
         "td3", "ddpg", "sac", "sac_delayed", "sarc"]
@@ -845,7 +847,7 @@ def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, 
 @pytest.mark.parametrize("page, folder, n_commands", [("results.md", "results", 32), ("reproduction.md", "reproduction", 18),
                                                      ("autotune6.md", "autotune6", 6), ("pybullet.md", "pybullet", 16),
                                                      ("claims.md", "claims", 7), ("long_horizon.md", "long_horizon", 2),
-                                                     ("methods.md", "methods", 1)])
+                                                     ("methods.md", "methods", 1), ("algorithms.md", "algorithms", 2)])
 def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, folder, n_commands):
     """Each page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md,
     docs/claims.md), with the appendix pages it links to, shows
@@ -920,11 +922,11 @@ def test_plot_colours():
     s = plot.styles(["sarc", "sac", "td3", "ddpg", "sac_delayed", "sarc_alpha0.1", "sac_alpha0.1", "mine"])
     import matplotlib.colors as mc
     hue = lambda c: mc.rgb_to_hsv(mc.to_rgb(c))[0] * 360
-    assert hue(s["sarc"][0]) < 10 or hue(s["sarc"][0]) > 350  # red
-    assert 100 < hue(s["sac"][0]) < 140  # green
-    assert 260 < hue(s["td3"][0]) < 300  # purple
-    assert 210 < hue(s["ddpg"][0]) < 240  # blue
-    assert 25 < hue(s["sac_delayed"][0]) < 40  # orange
+    assert 20 < hue(s["sarc"][0]) < 30  # vermillion
+    assert 160 < hue(s["sac"][0]) < 170  # bluish green
+    assert 320 < hue(s["td3"][0]) < 340  # reddish purple
+    assert 195 < hue(s["ddpg"][0]) < 210  # blue
+    assert 35 < hue(s["sac_delayed"][0]) < 45  # orange
     assert s["sarc"][1] == "-" and s["sarc_alpha0.1"][1] == s["sac_alpha0.1"][1] != "-"
     assert "--" not in [st for _, st in s.values()]  # dashed is the authors' curves' alone
     assert abs(hue(s["sarc_alpha0.1"][0]) - hue(s["sarc"][0])) < 5  # a shade of the same red

@@ -160,7 +160,7 @@ def plot_gap(ref, tasks, holm, path):
         band = np.array([stats.welch_ci(a[:, j], b[:, j]) for j in range(len(common))])
         ax.fill_between(common, band[:, 0], band[:, 1], color=colour, alpha=0.18, linewidth=0)
         ax.plot(common, d, color=colour, linewidth=1.4)
-        ax.axhline(0, color="#888888", linewidth=0.8)
+        ax.axhline(0, color=plot.NEUTRAL, linewidth=0.8)
         for s in BUDGET:
             j = np.nonzero(common == s)[0]
             if len(j):

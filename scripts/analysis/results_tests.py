@@ -160,7 +160,7 @@ def power_figure(n, tests, path):
     drawn = sorted({tests[0], tests[len(tests) // 2], tests[-1]})
     for m, colour, style in zip(drawn, plot.OTHER_COLORS, plot.LINESTYLES):
         ax.plot(d, [power(n, x, 0.05 / m) for x in d], color=colour, linestyle=style, linewidth=1.6, label=f"m = {m}")
-    ax.axhline(0.8, color="#888888", linewidth=0.8, linestyle=":")
+    ax.axhline(0.8, color=plot.NEUTRAL, linewidth=0.8, linestyle=":")
     ax.set_xlabel("true difference (standard deviations of a cell)")
     ax.set_ylabel("power")
     ax.set_title(f"Two-sided t-test, {n} against {n} seeds, at level 0.05 / m", fontsize=9)

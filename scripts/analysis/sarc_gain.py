@@ -116,14 +116,15 @@ def draw(rows, step, rho, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import plot
     fig, ax = plt.subplots(figsize=(7.5, 5.4))
     labels, key = [], {}
     # tasks of nearly equal m sit on one x: each task is a number beside its points, named in a key
     # below the axes; theirs a little left of the task's m, ours a little right, so the pair reads apart
     order = sorted(rows, key=lambda r: r[5])
     number = {r[0]: i + 1 for i, r in enumerate(order)}
-    for side, label, style, nudge in ((7, "authors'", dict(mfc="white", color="#555555", marker="s"), 0.975),
-                                      (6, "ours", dict(color="#d62728", marker="o"), 1.025)):
+    for side, label, style, nudge in ((7, "authors'", dict(mfc="white", color=plot.DARK_NEUTRAL, marker="s"), 0.975),
+                                      (6, "ours", dict(color=plot.COLORS["sarc"], marker="o"), 1.025)):
         pts = [(r[5], r[side], r[4], r[0]) for r in rows if r[side] is not None]
         for i, (m, (d, lo, hi, *_), r_star, env) in enumerate(pts):
             y = d / r_star
@@ -134,7 +135,7 @@ def draw(rows, step, rho, path):
                 labels.append(ax.annotate(str(number[env]), (m * nudge, y), xytext=(-10, 3),
                                           textcoords="offset points", fontsize=8, ha="right"))
     fig.text(0.01, 0.01, "  ".join(f"{k} {v}" for k, v in sorted(key.items())), fontsize=7, wrap=True)
-    ax.axhline(0, color="#888888", lw=0.8)
+    ax.axhline(0, color=plot.NEUTRAL, lw=0.8)
     ax.set_xscale("log")
     from matplotlib.ticker import LogFormatterSciNotation
 
