@@ -123,16 +123,28 @@ def draw(rows, step, rho, path):
     # below the axes; theirs a little left of the task's m, ours a little right, so the pair reads apart
     order = sorted(rows, key=lambda r: r[5])
     number = {r[0]: i + 1 for i, r in enumerate(order)}
-    for side, label, style, nudge in ((7, "authors'", dict(mfc="white", color=plot.DARK_NEUTRAL, marker="s"), 0.975),
-                                      (6, "ours", dict(color=plot.COLORS["sarc"], marker="o"), 1.025)):
-        pts = [(r[5], r[side], r[4], r[0]) for r in rows if r[side] is not None]
+    # tasks whose m lie within 10% of each other are drawn side by side around their mean m, 8% apart,
+    # so that their bars and numbers do not overlap (x is then m only to within that spread)
+    clusters, x_of = [], {}
+    for r in order:
+        if clusters and r[5] / clusters[-1][0][5] < 1.1:
+            clusters[-1].append(r)
+        else:
+            clusters.append([r])
+    for c in clusters:
+        centre = np.exp(np.mean([np.log(r[5]) for r in c]))
+        for i, r in enumerate(c):
+            x_of[r[0]] = centre * 1.08 ** (i - (len(c) - 1) / 2)
+    for side, label, style, nudge in ((7, "authors'", dict(mfc="white", color=plot.DARK_NEUTRAL, marker="s"), 0.985),
+                                      (6, "ours", dict(color=plot.COLORS["sarc"], marker="o"), 1.015)):
+        pts = [(x_of[r[0]], r[side], r[4], r[0]) for r in rows if r[side] is not None]
         for i, (m, (d, lo, hi, *_), r_star, env) in enumerate(pts):
             y = d / r_star
             err = [[y - lo / r_star], [hi / r_star - y]] if np.isfinite(lo) else None
             ax.errorbar(m * nudge, y, yerr=err, ls="none", capsize=3, ms=6, label=label if i == 0 else None, **style)
             if side == 7:
                 key[number[env]] = rundirs.env_label(rundirs.reference_task(env)).replace("BulletEnv-v0", " (Bullet)")
-                labels.append(ax.annotate(str(number[env]), (m * nudge, y), xytext=(-10, 3),
+                labels.append(ax.annotate(str(number[env]), (m * nudge, y), xytext=(-8, 3),
                                           textcoords="offset points", fontsize=8, ha="right"))
     fig.text(0.01, 0.01, "  ".join(f"{k} {v}" for k, v in sorted(key.items())), fontsize=7, wrap=True)
     ax.axhline(0, color=plot.NEUTRAL, lw=0.8)
