@@ -67,7 +67,6 @@ if [[ -d results/fingerspin_legacy ]]; then
 fi
 # the tests docs/results.md and its appendix quote outside the tables above
 python scripts/analysis/results_tests.py ablations $M --variants sarc_kink0 sac_push2 --out $OUT/ablations.md
-python scripts/analysis/results_tests.py power --n 5 --d 1 2 --out $OUT/power.md
 python scripts/analysis/results_tests.py physics results/table1_100k $M --out $OUT/physics.md
 python scripts/analysis/results_tests.py ours-theirs $M:walker-stand $M:cheetah-run results/fingerspin:finger-spin \
     results/fingerspin_legacy:finger-spin-legacyinertia --out $OUT/ours_theirs.md

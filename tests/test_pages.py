@@ -316,3 +316,15 @@ def test_every_link_reaches_its_file_and_anchor(page):
         if section and anchor and not anchor.startswith(section.group(1)):
             bad.append(f"{label} -> {target}: the label names another section")
     assert not bad, bad
+
+
+MAX_RESULTS_WORDS = 10_000
+
+
+def test_readme_and_results_pages_read_in_their_word_budget():
+    """The README and the results pages together hold at most 10,000 prose words; what is cut
+    from them goes to docs/appendix/, linked where it is summarised (design.md, methods.md,
+    algorithms.md and speed.md are references, not counted)."""
+    pages = [ROOT / "README.md", *(ROOT / "docs" / p for p in RESULTS_PAGES)]
+    total = sum(prose_words(p.read_text()) for p in pages)
+    assert total <= MAX_RESULTS_WORDS, total

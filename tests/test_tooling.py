@@ -844,7 +844,7 @@ def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, 
     assert not any(d[1] and "SAC, authors" in d[1] for d in drawn)  # no SAC reference for walker-stand
 
 
-@pytest.mark.parametrize("page, folder, n_commands", [("results.md", "results", 32), ("reproduction.md", "reproduction", 18),
+@pytest.mark.parametrize("page, folder, n_commands", [("results.md", "results", 31), ("reproduction.md", "reproduction", 18),
                                                      ("autotune6.md", "autotune6", 6), ("pybullet.md", "pybullet", 16),
                                                      ("claims.md", "claims", 7), ("long_horizon.md", "long_horizon", 2),
                                                      ("methods.md", "methods", 1), ("algorithms.md", "algorithms", 2)])
