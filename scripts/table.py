@@ -306,15 +306,21 @@ def stats_tables(cells, envs, exps, out, metric, compare, n_boot, step=None):
             groups = [cells[(env, e)].values for env in both for e in (a, b)]
             point, lo, hi = stats.prob_improvement([cells[(env, a)].values for env in both],
                                                    [cells[(env, b)].values for env in both], n_boot)
-            improvement.append([out.text(f"P({la} > {lb})"), fmt_num(point, 3), ci_text(out, lo, hi, groups, 3),
-                                str(len(both))])
+            # every resample equal to the point (each run of one side beats, or ties, each of the other's
+            # on every task): an interval of width 0 says nothing, so none is printed
+            fixed = lo == hi == point and min(len(g) for g in groups) >= 2
+            improvement.append([out.text(f"P({la} > {lb})"), fmt_num(point, 3),
+                                "– (no resample differs)" if fixed else ci_text(out, lo, hi, groups, 3), str(len(both))])
     if improvement:
         parts.append(out.table(
             f"Probability of improvement, {what}: the mean over tasks of the chance that a run of the first beats "
             f"a run of the second (all pairs of seeds, ties half; rliable's definition); 95% stratified bootstrap "
             f"interval ({n_boot} resamples)", ["", "P", "95% CI", "tasks"], improvement,
             one_run_notes(improvement)))
-    # IQM across tasks of normalised scores
+    # IQM across tasks of normalised returns: over one task, or of another metric, it would be no
+    # aggregate (and "return / 1000" no normalisation), so it is left out
+    if metric != "test_return" or len(envs) < 2:
+        return "\n\n".join(parts)
     rows, rule = [], []
     lohi = {}
     for env in envs:
@@ -365,7 +371,8 @@ def main(argv=None):
     p.add_argument("logdirs", nargs="+", metavar="LOGDIR", help="folders holding run directories (searched recursively)")
     p.add_argument("--format", choices=["markdown", "latex"], default="markdown")
     p.add_argument("--paper", action="store_true", help="add the paper's numbers (Table 1, Appendix A)")
-    p.add_argument("--stats", action="store_true", help="add Welch tests, bootstrap intervals and the IQM")
+    p.add_argument("--stats", action="store_true", help="add Welch tests, bootstrap intervals and, for test_return "
+                   "over 2 tasks or more, the IQM")
     p.add_argument("--envs", nargs="+", help="tasks (glob patterns; default: all found)")
     p.add_argument("--algos", nargs="+", help="exp names (glob patterns; default: all found)")
     p.add_argument("--metric", default="test_return", help="progress.csv column (q_error: lower is better)")

@@ -952,7 +952,12 @@ def test_table_iqm_normalises_a_pybullet_task_by_its_min_and_max(tmp_path):
     for s, (a, b) in enumerate(zip(sac_v, sarc_v)):
         write_run(tmp_path, "HopperBulletEnv-v0", "sac", s, [0.0, a])
         write_run(tmp_path, "HopperBulletEnv-v0", "sarc", s, [0.0, b])
+    assert "Interquartile mean" not in run_table(tmp_path, "--stats", "--bootstrap", "200")  # one task: no aggregate
+    for s, (a, b) in enumerate(zip(sac_v, sarc_v)):  # a second task the same: the IQM over both is each one's
+        write_run(tmp_path, "Walker2DBulletEnv-v0", "sac", s, [0.0, a])
+        write_run(tmp_path, "Walker2DBulletEnv-v0", "sarc", s, [0.0, b])
     iqm = run_table(tmp_path, "--stats", "--bootstrap", "200").split("Interquartile mean")[1]
+    assert "Interquartile mean" not in run_table(tmp_path, "--stats", "--bootstrap", "200", "--metric", "q_error")
     assert "other tasks: min–max over all runs of the task in this table" in iqm
     assert md_cells(md_row(iqm, "SAC"))[1] == "0.188" and md_cells(md_row(iqm, "SARC"))[1] == "0.750"
 
@@ -992,3 +997,14 @@ def test_plot_band_iqr_draws_the_median(tmp_path, drawn_lines):
         code, _, err = call(plot.main, tmp_path / "r", "--band", band, "--out", tmp_path / f"{band}.png")
         assert code == 0, err
         assert drawn_lines[0][4][-1] == pytest.approx(expected)
+
+
+def test_table_prints_no_interval_where_no_resample_differs(tmp_path):
+    """Every SARC run beats every SAC run on both tasks: P = 1 in every resample, an interval of
+    width 0, which the table does not print as one."""
+    for task in ("walker-stand", "cheetah-run"):
+        for s in range(3):
+            write_run(tmp_path, task, "sac", s, [0.0, 100.0 + s])
+            write_run(tmp_path, task, "sarc", s, [0.0, 500.0 + s])
+    poi = run_table(tmp_path, "--stats", "--bootstrap", "200").split("Probability of improvement")[1]
+    assert md_cells(md_row(poi, "P(SARC > SAC)"))[1:] == ["1.000", "– (no resample differs)", "2"]
