@@ -328,3 +328,45 @@ def test_readme_and_results_pages_read_in_their_word_budget():
     pages = [ROOT / "README.md", *(ROOT / "docs" / p for p in RESULTS_PAGES)]
     total = sum(prose_words(p.read_text()) for p in pages)
     assert total <= MAX_RESULTS_WORDS, total
+
+
+FAMILY_WORDS = {"TD3": "td3", "DDPG": "ddpg", "delayed SAC": "sac_delayed", "SARC": "sarc", "SAC": "sac"}
+
+
+def figure_captions():
+    """(page, png, caption, plot.py command) for each plot.py figure of docs/ shown with a caption
+    (an italic paragraph within the lines after it) and the command that draws it."""
+    import shlex
+    out = []
+    for page in sorted((ROOT / "docs").rglob("*.md")):
+        text = page.read_text()
+        for m in re.finditer(r"!\[[^\]]*\]\(((?:\.\./)?[\w/.-]+\.png)\)", text):
+            png = "docs/" + m.group(1).removeprefix("../")
+            cmd = next((line.strip().strip("`") for line in text.splitlines()
+                        if "python scripts/plot.py" in line and re.search(rf"--out {re.escape(png)}\b", line)), None)
+            after = text[m.end():m.end() + 1500].split("\n\n")
+            caption = next((p for p in after[1:4] if p.strip().startswith("*")), None)
+            if cmd and caption:
+                out.append((page.name, png, " ".join(caption.split()), shlex.split(cmd[cmd.index("python"):])))
+    return out
+
+
+def test_each_caption_names_only_series_its_figure_draws():
+    """A plot.py figure's caption speaks of the authors' (dashed) curves only where its command
+    draws them (--reference), and of an algorithm only where the command draws one of its runs."""
+    found = figure_captions()
+    assert len(found) >= 8
+    bad = []
+    for page, png, caption, words in found:
+        algos = words[words.index("--algos") + 1:] if "--algos" in words else None
+        if algos is not None:
+            algos = algos[:next((i for i, w in enumerate(algos) if w.startswith("--")), len(algos))]
+        if re.search(r"authors'|dashed", caption) and "--reference" not in words:
+            bad.append(f"{page} {png}: the caption names the authors' curves, the command draws none")
+        text = caption
+        for label, fam in FAMILY_WORDS.items():  # longest first: "delayed SAC" before "SAC"
+            if re.search(rf"\b{re.escape(label)}\b", text) and algos is not None:
+                if not any(a == fam or a.startswith(fam + "_") for a in algos):
+                    bad.append(f"{page} {png}: the caption names {label}, the command draws {algos}")
+            text = re.sub(rf"\b{re.escape(label)}\b", "", text)
+    assert not bad, bad
