@@ -84,13 +84,15 @@ def steps_formatter(max_step):
 MAX_SERIES = 4  # curves a panel holds before the figure becomes small multiples, one algorithm a row
 
 
-def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=None, sharey=False, band="std"):
+def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=None, sharey=False, band="std",
+         one_panel=False):
     """Draw the figure; write out_base.png and out_base.pdf; return their paths. reference:
     {(env, exp): runs} drawn dashed beside ours of the same (env, exp). Where a task's panel
     would hold more than MAX_SERIES curves (ours and the reference's), each algorithm gets a row
     of its own, one panel per task, the tasks' columns on one y range. sharey: every panel on
     one y range. band: "std", the mean and ± 1 std over seeds; "iqr", the median and the 25-75%
-    quantiles (one runaway seed cannot stretch it)."""
+    quantiles (one runaway seed cannot stretch it). one_panel: every task in one panel, however
+    many curves."""
     envs, exps = rundirs.envs_of(groups), rundirs.exps_of(groups)
     style = styles(exps)
 
@@ -99,7 +101,7 @@ def plot(groups, metric, out_base, cols=3, logy=False, title=None, reference=Non
         return bool(ref) and (env, exp) in groups and metric in ref[0].data
 
     series = max(sum((env, e) in groups for e in exps) + sum(has_ref(env, e) for e in exps) for env in envs)
-    if series > MAX_SERIES:  # small multiples: a row per algorithm, a column per task
+    if series > MAX_SERIES and not one_panel:  # small multiples: a row per algorithm, a column per task
         panels = [(env, [exp]) for exp in exps for env in envs]
         cols, rows = len(envs), len(exps)
         fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.8 * rows), squeeze=False,
@@ -195,6 +197,8 @@ def main(argv=None):
     p.add_argument("--band", choices=("std", "iqr", "geo"), default="std", help="std: mean and +-1 std over seeds; iqr: "
                    "median and 25-75%% quantiles, which one runaway seed cannot stretch; geo: geometric mean and x/÷ "
                    "the geometric std (a positive metric such as q_error, tested on log10)")
+    p.add_argument("--one-panel", action="store_true", help=f"one panel per task however many curves (default: past "
+                   f"{MAX_SERIES} curves a panel, a row per algorithm)")
     args = p.parse_args(argv)
     try:
         runs = rundirs.load_runs(args.logdirs, args.envs, args.algos)
@@ -208,7 +212,7 @@ def main(argv=None):
         ref = (rundirs.group_runs(rundirs.load_reference(args.reference, rundirs.reference_tasks(runs), args.algos))
                if args.reference else None)
         paths = plot(rundirs.group_runs(runs), args.metric, base if ext.lower() in (".png", ".pdf") else out,
-                     args.cols, args.logy, args.title, ref, args.sharey, args.band)
+                     args.cols, args.logy, args.title, ref, args.sharey, args.band, args.one_panel)
     except (KeyError, FileNotFoundError) as e:
         p.exit(1, f"plot.py: {e.args[0]}\n")
     print("\n".join(paths))

@@ -219,6 +219,10 @@ LR=results/long_500k
 mkdir -p "$LH"
 python scripts/analysis/long_horizon.py authors $REF --ours $T $FL $PBR --out $LH/authors.md --plot $LH/authors_gap.png
 python scripts/analysis/long_horizon.py status $LR --out $LH/status.md
+if [[ -d $LR ]]; then
+  python scripts/plot.py $LR --reference $REF --max-step 500000 --cols 2 --one-panel --out $LH/curves.png
+  python scripts/analysis/long_horizon.py same $LR --earlier $T results/autotune6 --out $LH/same.md
+fi
 # docs/algorithms.md: the four scripts' returns at 100k beside the authors', and Fig. 1's layout
 mkdir -p docs/algorithms
 python scripts/table.py $T $FL --algos sarc sac td3 ddpg --step 100000 --reference $REF --beside --out docs/algorithms/returns_100k.md

@@ -61,11 +61,40 @@ def preset_hours(sps):
     return out
 
 
+def eval_saving(every, less, start, end):
+    """{family: (seconds per 10k steps evaluating every epoch, with --eval-every, runs each)}: the
+    `time` column's rise from step start to step end, per run, the mean over the runs."""
+    out = {}
+    for mode, folder in (("every", every), ("less", less)):
+        for r in rundirs.load_runs([folder]):
+            t = dict(zip(r.steps, r.column("time")))
+            if start in t and end in t:
+                out.setdefault(family(r.env), {}).setdefault(mode, []).append((t[end] - t[start]) / (end - start) * 1e4)
+    return {f: (float(np.mean(v["every"])), float(np.mean(v["less"])), len(v["every"]), len(v["less"]))
+            for f, v in out.items() if "every" in v and "less" in v}
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("logdirs", nargs="+", metavar="LOGDIR", help="kept runs, e.g. results/table1_100k results/pybullet_100k")
+    p.add_argument("logdirs", nargs="*", metavar="LOGDIR", help="kept runs, e.g. results/table1_100k results/pybullet_100k")
+    p.add_argument("--eval-saving", nargs=2, metavar=("EVERY", "LESS"), help="instead: the training time per 10k "
+                   "steps of the runs in EVERY (test episodes every epoch) against those in LESS (--eval-every), "
+                   "between --from and --to")
+    p.add_argument("--from", dest="start", type=int, default=4000)
+    p.add_argument("--to", dest="end", type=int, default=24000)
     p.add_argument("--out")
     args = p.parse_args(argv)
+    if args.eval_saving:
+        saving = eval_saving(*args.eval_saving, args.start, args.end)
+        rows = [[f, f"{a:.1f} ({na})", f"{b:.1f} ({nb})", f"{100 * (a - b) / a:.1f}%"] for f, (a, b, na, nb) in
+                sorted(saving.items())]
+        emit(Markdown().table(f"Wall seconds per 10,000 training steps between steps {args.start:,} and {args.end:,} "
+                              f"(mean over runs (n)), test episodes every epoch against `--eval-every`; two runs at "
+                              f"a time ({args.eval_saving[0]}, {args.eval_saving[1]})",
+                              ["tasks", "every epoch", "--eval-every", "saved"], rows), args.out)
+        return
+    if not args.logdirs:
+        p.error("give the kept runs' folders, or --eval-saving EVERY LESS")
     sps = speeds(args.logdirs)
     out = Markdown()
     rows = [[rundirs.exp_label(a), f, f"{sps[(a, f)][0]:.1f}", str(sps[(a, f)][1])]
