@@ -233,6 +233,7 @@ python scripts/analysis/results_tests.py detectable --n 5 --tests 1 2 4 8 20 46 
 # docs/speed.md and the README: what runs cost at the speeds the kept runs measured
 mkdir -p docs/speed
 python scripts/analysis/costs.py $T $FL $PBR --out docs/speed/costs.md
+python scripts/analysis/costs.py --eval-saving results/speed_eval/every results/speed_eval/eval20k --out docs/speed/eval_every.md
 # Put each table into its page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md, docs/claims.md and the appendix pages docs/appendix/), between its markers <!-- table: FILE --> and <!-- end table -->.
 python - <<'PY'
 import re
