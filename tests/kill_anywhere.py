@@ -60,8 +60,8 @@ def child(marks, script, argv):
     torch.save = slow_save
     real_submit = runlib.Evaluator.submit
 
-    def submit(self, agent, row):
-        done = real_submit(self, agent, row)
+    def submit(self, agent, row, *rest):
+        done = real_submit(self, agent, row, *rest)
         mark(marks, f"eval-{row['step']}")  # the snapshot is with the child, which is evaluating it
         return done
     runlib.Evaluator.submit = submit

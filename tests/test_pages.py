@@ -297,7 +297,7 @@ LINK = re.compile(r"\[([^\]]+)\]\(([^)\s]+)\)")
                          ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_link_reaches_its_file_and_anchor(page):
     """Each relative link's file exists and, with an anchor, has a heading of that anchor; a label
-    that names a page or a section (docs/x.md, "section N") names the one the link goes to."""
+    that names a page or a section (a docs/ path, "section N") names the one the link goes to."""
     bad = []
     for label, target in LINK.findall(page.read_text()):
         if re.match(r"^[a-z]+:", target):  # http:, https:, mailto:
@@ -323,8 +323,8 @@ MAX_RESULTS_WORDS = 10_000
 
 def test_readme_and_results_pages_read_in_their_word_budget():
     """The README and the results pages together hold at most 10,000 prose words; what is cut
-    from them goes to docs/appendix/, linked where it is summarised (design.md, methods.md,
-    algorithms.md and speed.md are references, not counted)."""
+    from them goes to docs/appendix/, linked where it is summarised (docs/design.md,
+    docs/methods.md, docs/algorithms.md and docs/speed.md are references, not counted)."""
     pages = [ROOT / "README.md", *(ROOT / "docs" / p for p in RESULTS_PAGES)]
     total = sum(prose_words(p.read_text()) for p in pages)
     assert total <= MAX_RESULTS_WORDS, total

@@ -340,9 +340,9 @@ def test_env_seed_gives_runs_of_different_seeds_the_authors_one_env_stream(tmp_p
 
 
 def test_sarc_gain_picture_prints_no_task_name_over_another(tmp_path, monkeypatch):
-    """Two tasks at the same m with the same gain: their numbers start at one point, and the
-    picture moves the second below the first, as saved; the key below the axes names each number
-    (tasks numbered in order of m)."""
+    """Two tasks at the same m with the same gain: the picture draws them side by side (8% apart on
+    m's axis, so neither their bars nor their numbers overlap), as saved; the key below the axes
+    names each number (tasks numbered in order of m)."""
     same = {"sac": [[0, 100], [0, 200], [0, 300]], "sarc": [[0, 500], [0, 600], [0, 1000]]}
     curves = {(t, a): c for t in ("walker-stand", "walker-walk") for a, c in same.items()}
     curves.update({("cheetah-run", "sac"): [[0, 300], [0, 400], [0, 500]], ("cheetah-run", "sarc"): [[0, 10], [0, 20], [0, 30]]})
@@ -366,7 +366,7 @@ def test_sarc_gain_picture_prints_no_task_name_over_another(tmp_path, monkeypatc
         names = list(named.values())
         assert not any(a.overlaps(b) for i, a in enumerate(names) for b in names[i + 1:])
         walkers = named["2"], named["3"]
-        assert walkers[0].x0 == walkers[1].x0 and walkers[0].y0 != walkers[1].y0  # moved down, not aside
+        assert walkers[0].x0 < walkers[1].x0 and walkers[0].y0 == walkers[1].y0  # set aside, not moved down
     # m's log axis labels its ticks as plain numbers (0.8, 1), not as mathtext powers of ten
     for labels in ticks:
         assert "1" in labels and all(re.fullmatch(r"\d+(\.\d+)?", t) for t in labels), labels
