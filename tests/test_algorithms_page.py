@@ -12,7 +12,8 @@ from helpers import ROOT, TINY, run_dir, run_script, tensorboard_scalars
 
 PAGE = Path(ROOT) / "docs" / "algorithms.md"
 SCRIPTS = ("sac", "sarc", "td3", "ddpg")
-RUNS = [("sac", []), ("sac", ["--autotune"]), ("sac", ["--q-push", "2"]), ("sarc", []), ("sarc", ["--q-push", "1"]),
+# each flag that adds columns once; one 200-step epoch (gradient steps from step 100 on)
+RUNS = [("sac", []), ("sac", ["--autotune", "--q-push", "2"]), ("sarc", []), ("sarc", ["--q-push", "1"]),
         ("td3", []), ("ddpg", [])]
 
 
@@ -35,7 +36,7 @@ def page_columns():
 
 @pytest.mark.parametrize("script,flags", RUNS, ids=[" ".join([s, *f]) for s, f in RUNS])
 def test_page_lists_exactly_the_columns_a_run_logs(tmp_path, script, flags):
-    run_script(f"{script}.py", tmp_path, *TINY, "--env", "Pendulum-v1", *flags)
+    run_script(f"{script}.py", tmp_path, *TINY, "--env", "Pendulum-v1", "--total-steps", "200", *flags)
     path = run_dir(tmp_path, "Pendulum-v1", script)
     with open(os.path.join(path, "progress.csv"), newline="") as f:
         header = next(csv.reader(f))

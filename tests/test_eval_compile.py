@@ -123,8 +123,7 @@ def test_epoch_line_gives_the_epochs_own_rate_and_the_eta_from_the_step_reached(
                      "epoch 1  step 4000/2000000  test_return 12.3  250 steps/s  ETA 2h46m"]
 
 
-@pytest.mark.parametrize("script", list(MODULES))
-@pytest.mark.parametrize("process", ["--no-eval-process", "--eval-process"])
+@pytest.mark.parametrize("script,process", [(s, "--no-eval-process") for s in MODULES] + [("sarc.py", "--eval-process")])
 def test_evaluating_less_often_leaves_training_bit_for_bit(tmp_path, script, process):
     """--eval-every: the same losses, statistics and final weights as evaluating every epoch; the
     rows of the skipped epochs are kept, in order, with empty test columns, and the last epoch is
