@@ -167,6 +167,10 @@ STUDIES = {
     "kappa": (["cheetah-run"], "100000", {"sarc_kappa1": ("sarc", ["--kappa", "1", "--checkpoint-every", "20000"]),
                                           "sarc_kappa2": ("sarc", ["--kappa", "2", "--checkpoint-every", "20000"]),
                                           "sarc_kappa4": ("sarc", ["--kappa", "4", "--checkpoint-every", "20000"])}),
+    "long_500k": ([OLD[3], OLD[1]], "500000",
+                  {e: (e.split("_")[0], [*(["--autotune"] if "autotune" in e else []), "--checkpoint-every", "50000",
+                                         "--eval-every", "20000"])
+                   for e in ("sac", "sarc", "sac_autotune", "sarc_autotune")}),
 }
 
 
