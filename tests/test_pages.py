@@ -261,54 +261,20 @@ def test_readme_cost_table_is_the_measured_speeds_hours():
     assert [int(x) for x in quoted.groups()] == [round(w) for w in want]
 
 
-def github_anchor(heading):
-    """The anchor GitHub gives a heading: lower case, punctuation but '-' and '_' dropped, spaces
-    to '-' (letters of any script kept: 'Fig. 3: SARC across α' -> 'fig-3-sarc-across-α')."""
-    text = re.sub(r"[`*]", "", heading.strip().lower())
-    text = "".join(ch for ch in text if ch.isalnum() or ch in " -_")
-    return text.replace(" ", "-")
-
-
-def anchors(path):
-    """Every heading anchor of a Markdown file (a repeated heading gets -1, -2, ... as on GitHub)."""
-    seen, out = {}, set()
-    fence = False
-    for line in path.read_text().splitlines():
-        if line.strip().startswith(("```", "~~~")):
-            fence = not fence
-        if fence or not re.match(r"^#{1,6} ", line):
-            continue
-        a = github_anchor(line.lstrip("#"))
-        out.add(a if a not in seen else f"{a}-{seen[a]}")
-        seen[a] = seen.get(a, 0) + 1
-    return out
-
-
-def test_github_anchor_by_hand():
-    assert github_anchor(" Fig. 3: SARC across α") == "fig-3-sarc-across-α"
-    assert github_anchor(" 4. With alpha tuned (`--autotune`)") == "4-with-alpha-tuned---autotune"
-    assert github_anchor(" What differs: Reacher's mean Q, and the time limit") == "what-differs-reachers-mean-q-and-the-time-limit"
-
-
 LINK = re.compile(r"\[([^\]]+)\]\(([^)\s]+)\)")
 
 
 @pytest.mark.parametrize("page", [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))],
                          ids=lambda p: str(p.relative_to(ROOT)))
-def test_every_link_reaches_its_file_and_anchor(page):
-    """Each relative link's file exists and, with an anchor, has a heading of that anchor; a label
-    that names a page or a section (a docs/ path, "section N") names the one the link goes to."""
+def test_every_link_label_names_the_page_and_section_it_goes_to(page):
+    """A link whose label names a page (a docs/ path) or a section ("section N", "§N") goes to
+    that page and that section (that the file and anchor exist: tests/test_repo.py)."""
     bad = []
     for label, target in LINK.findall(page.read_text()):
         if re.match(r"^[a-z]+:", target):  # http:, https:, mailto:
             continue
         file, _, anchor = target.partition("#")
         dest = (page.parent / file).resolve() if file else page
-        if not dest.exists():
-            bad.append(f"{label} -> {target}: no such file")
-            continue
-        if anchor and dest.suffix == ".md" and anchor not in anchors(dest):
-            bad.append(f"{label} -> {target}: no such heading")
         named = re.search(r"(docs/[\w/.-]+\.md)", label)
         if named and (ROOT / named.group(1)).resolve() != dest:
             bad.append(f"{label} -> {target}: the label names another page")
