@@ -426,6 +426,11 @@ def main(argv=None):
                     parts.append(stats_tables(cells, rundirs.envs_of(cells), rundirs.exps_of(cells), out, args.metric,
                                               args.compare, args.bootstrap, step))
             text = "\n\n".join(parts)
+            # the few-runs note once per output, under the first table it concerns, not under each
+            if text.count(FEW_RUNS) > 1:
+                head, tail = text.split(FEW_RUNS, 1)
+                text = head + FEW_RUNS + " (here and in the tables below that have such rows)" + \
+                    tail.replace("\n\n" + FEW_RUNS, "")
         else:
             text = paper_only(out)
     except (KeyError, FileNotFoundError) as e:
