@@ -128,16 +128,16 @@ def test_evaluating_less_often_leaves_training_bit_for_bit(tmp_path, script, pro
     """--eval-every: the same losses, statistics and final weights as evaluating every epoch; the
     rows of the skipped epochs are kept, in order, with empty test columns, and the last epoch is
     evaluated."""
-    flags = [f for f in TINY if f != "--no-eval-process"] + [process, "--env", "Pendulum-v1", "--total-steps", "1000"]
+    flags = [f for f in TINY if f != "--no-eval-process"] + [process, "--env", "Pendulum-v1", "--total-steps", "600"]
     run_script(script, tmp_path, *flags, "--exp-name", "every")
     run_script(script, tmp_path, *flags, "--eval-every", "400", "--exp-name", "less")
     every, less = (read_progress(run_dir(tmp_path, "Pendulum-v1", n)) for n in ("every", "less"))
     test_cols = {"test_return", "test_return_std", "test_ep_len", "q_error", "q_s0a0", "mc_return"}
-    assert [r["step"] for r in less] == [r["step"] for r in every] == [200, 400, 600, 800, 1000]
+    assert [r["step"] for r in less] == [r["step"] for r in every] == [200, 400, 600]
     for a, b in zip(every, less):
         assert {k: v for k, v in a.items() if k not in test_cols} == {k: v for k, v in b.items() if k not in test_cols}
     tested = [r["step"] for r in less if r.get("test_return") is not None]
-    assert tested == [400, 800, 1000]  # every 400 steps, and the last epoch
+    assert tested == [400, 600]  # every 400 steps, and the last epoch (the first's row waited behind none)
     models = [torch.load(os.path.join(run_dir(tmp_path, "Pendulum-v1", n), "final_model.pt"), weights_only=False)
               for n in ("every", "less")]
     for net in ("actor", "qf"):

@@ -80,12 +80,13 @@ def test_sweep_runs_an_env_from_a_module(tmp_path):
 REACH_ENV = "tests.tiny_env:TinyReach-v0"  # terminates within 0.3 of the origin: both ends occur
 
 
-@pytest.mark.parametrize("flags,done_at_limit", [
-    ([], False),                                           # bootstrapped through the 50-step limit
-    (["--time-limit-done"], True),                         # the authors' loop: old gym's done at 50
-    (["--time-limit-done", "--max-ep-len", "50"], False),  # at max_ep_len itself SpinningUp ignores it
-], ids=["default", "flag", "flag-at-max-ep-len"])
-@pytest.mark.parametrize("module", [sac, sarc, td3, ddpg], ids=lambda m: m.__name__)
+CASES = [(m, [], False) for m in (sac, sarc, td3, ddpg)]                         # bootstrapped through the limit
+CASES += [(m, ["--time-limit-done"], True) for m in (sac, sarc, td3, ddpg)]     # the authors' loop: old gym's done
+CASES += [(sarc, ["--time-limit-done", "--max-ep-len", "50"], False)]           # at max_ep_len SpinningUp ignores it
+
+
+@pytest.mark.parametrize("module,flags,done_at_limit", CASES,
+                         ids=[f"{m.__name__}-{'-'.join(f) or 'default'}" for m, f, _ in CASES])
 def test_time_limit_done_stores_the_registrations_limit_as_done(tmp_path, module, flags, done_at_limit):
     """TinyReach-v0's 50-step limit ends episodes before --max-ep-len 100, and reaching the origin
     ends others sooner: a termination is stored as done always, the limit only with

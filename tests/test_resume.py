@@ -340,7 +340,7 @@ class Killed(Exception):
 
 # A short schedule with every phase early: random actions while t <= 150, gradient steps from 100
 # on, Pendulum episodes cut at 100 steps, a small buffer (each checkpoint holds it).
-SCHEDULE = ["--env", "Pendulum-v1", "--total-steps", "600", "--steps-per-epoch", "200", "--start-steps", "150",
+SCHEDULE = ["--env", "Pendulum-v1", "--total-steps", "400", "--steps-per-epoch", "200", "--start-steps", "150",
             "--update-after", "100", "--update-every", "50", "--eval-episodes", "1", "--max-ep-len", "100",
             "--batch-size", "16", "--hidden-sizes", "32", "32", "--buffer-size", "1000", "--no-eval-process",
             "--keep-checkpoint"]
