@@ -563,9 +563,10 @@ class Evaluator:
                            EXIT_EVAL_FAILED)
 
     def video_path(self, row):
-        """RUN_DIR/videos/step_STEP.mp4 on every --video-every-th evaluation, else None."""
-        k = self.args.video_every
-        if k and row["epoch"] % k == 0:
+        """RUN_DIR/videos/step_STEP.mp4 on every --video-every-th evaluation, else None. Evaluations, not
+        epochs, are counted: under --eval-every only every N-th step is evaluated."""
+        k, every = self.args.video_every, self.args.eval_every or self.args.steps_per_epoch
+        if k and row["step"] % (k * every) == 0:
             return os.path.join(run_dir_of(self.args), "videos", f"step_{row['step']}.mp4")
         return None
 

@@ -81,12 +81,16 @@ def test_video_every_records_the_first_test_episode_and_changes_nothing(video_ru
     assert read_progress(path) == read_progress(run_dir(video_run, "walker-stand", "plain"))
 
 
-def test_video_every_k_records_every_kth_evaluation_in_process(tmp_path):
-    run_script("sac.py", tmp_path, "--env", "HopperBulletEnv-v0", *SHORT, "--total-steps", "600",
-               "--video-every", "2", "--no-eval-process")
+@pytest.mark.parametrize("flags, steps, video", [
+    ([], 600, "step_400.mp4"),  # evaluations at 200, 400, 600: the 2nd
+    (["--eval-every", "400"], 1200, "step_800.mp4"),  # evaluations at 400, 800, 1200 (epochs 2, 4, 6): the 2nd
+], ids=["every-epoch", "eval-every"])
+def test_video_every_k_records_every_kth_evaluation_in_process(tmp_path, flags, steps, video):
+    run_script("sac.py", tmp_path, "--env", "HopperBulletEnv-v0", *SHORT, "--total-steps", str(steps),
+               "--video-every", "2", "--no-eval-process", *flags)
     videos = os.path.join(run_dir(tmp_path, "HopperBulletEnv-v0", "sac"), "videos")
-    assert sorted(os.listdir(videos)) == ["step_400.mp4"]  # evaluations 1, 2, 3: the 2nd
-    frames = read_video(os.path.join(videos, "step_400.mp4"))
+    assert sorted(os.listdir(videos)) == [video]
+    frames = read_video(os.path.join(videos, video))
     assert 1 <= len(frames) <= 25
     assert all(f.shape == (*envs.FRAME_SIZE, 3) and f.std() > 5 for f in frames)
 
