@@ -127,4 +127,17 @@ def test_same_finds_the_first_epoch_where_a_training_column_differs(tmp_path, ca
     long_horizon.main(["same", str(later), "--earlier", str(earlier)])
     out = capsys.readouterr().out
     assert "| cheetah-run__sac__s0 |" in out and "identical: 1 columns at 3 epochs" in out  # qf_loss; test columns left out
-    assert "differs from step 12,000 on (qf_loss)" in out and "1 of the 2 runs" in out
+    assert "differs from step 12,000 on (qf_loss)" in out and "1 of the 2 runs compared are identical" in out
+    assert "no run of their name" not in out
+
+
+def test_same_counts_runs_without_an_earlier_run_but_does_not_list_them(tmp_path, capsys):
+    earlier, later = tmp_path / "a", tmp_path / "b"
+    write_run(earlier, "cheetah-run", "sac", 0, [1.0, 2.0])
+    for seed in (0, 1, 2):
+        write_run(later, "cheetah-run", "sac", seed, [1.0, 2.0, 3.0])  # longer than the earlier run: 2 epochs compared
+    long_horizon.main(["same", str(later), "--earlier", str(earlier)])
+    out = capsys.readouterr().out
+    assert "| cheetah-run__sac__s0 |" in out and "identical: 1 columns at 2 epochs" in out
+    assert "__s1" not in out and "__s2" not in out
+    assert "1 of the 1 runs compared are identical. 2 have no run of their name there" in out

@@ -242,12 +242,12 @@ def same(args):
     name in --earlier: every training column equal at every epoch both have."""
     mine = rundirs.load_runs(args.logdirs, args.envs, None)
     earlier = {(r.env, r.exp, r.seed): r for r in rundirs.load_runs(args.earlier, args.envs, None)}
-    rows, n_same, n_compared = [], 0, 0
+    rows, n_same, n_compared, n_alone = [], 0, 0, 0
     for r in sorted(mine, key=lambda r: (rundirs.env_key(r.env), rundirs.exp_key(r.exp), r.seed)):
         e = earlier.get((r.env, r.exp, r.seed))
         name = f"{r.env}__{r.exp}__s{r.seed}"
-        if e is None:
-            rows.append([name, "–", "no earlier run of this name"])
+        if e is None:  # counted below, not listed: a check over a few seeds would list every other run
+            n_alone += 1
             continue
         steps = np.intersect1d(r.steps[r.steps <= args.upto], e.steps[e.steps <= args.upto])
         cols = sorted((set(r.data) & set(e.data)) - NOT_TRAINING - {"epoch", "step"})
@@ -263,10 +263,11 @@ def same(args):
                    f"differs from step {first[0]:,} on ({', '.join(first[1][:4])})")
         rows.append([name, os.path.relpath(e.path), verdict])
     out = Markdown()
-    emit(out.table(f"The first {args.upto:,} steps of each run against the earlier run of the same name: every "
-                   "training column of progress.csv (all but the test episodes' and the clock's), epoch by epoch",
-                   ["Run", "earlier run", "training columns"], rows,
-                   [f"{n_same} of the {n_compared} runs that have an earlier run are identical."]), args.out)
+    emit(out.table(f"The first {args.upto:,} steps of each run against the run of the same name in "
+                   f"{', '.join(args.earlier)}: every training column of progress.csv (all but the test episodes' "
+                   "and the clock's), epoch by epoch", ["Run", "compared with", "training columns"], rows,
+                   [f"{n_same} of the {n_compared} runs compared are identical."
+                    + (f" {n_alone} have no run of their name there (not listed)." if n_alone else "")]), args.out)
 
 
 def status(args):
