@@ -141,3 +141,25 @@ def test_same_counts_runs_without_an_earlier_run_but_does_not_list_them(tmp_path
     assert "| cheetah-run__sac__s0 |" in out and "identical: 1 columns at 2 epochs" in out
     assert "__s1" not in out and "__s2" not in out
     assert "1 of the 1 runs compared are identical. 2 have no run of their name there" in out
+
+
+def test_the_pages_runs_in_count_is_results_count():
+    """The README's row, the page's bullet and its status table say as many runs in as
+    results/long_500k holds at 500k (each count read from the runs, not from the pages)."""
+    done = {t: 0 for t in TASKS}
+    folder = os.path.join(ROOT, "results", "long_500k")
+    for name in os.listdir(folder):
+        task = name.split("__")[0]
+        with open(os.path.join(folder, name, "progress.csv")) as f:
+            last = f.read().strip().splitlines()[-1]
+        done[task] += last.split(",")[1] == "500000"
+    total = sum(done.values())
+    readme = open(os.path.join(ROOT, "README.md")).read()
+    page = open(os.path.join(ROOT, "docs", "long_horizon.md")).read()
+    status = open(os.path.join(ROOT, "docs", "long_horizon", "status.md")).read()
+    if total < 40:
+        assert f"| 500k | {total} of 40 |" in readme
+    for task, label, word in [(TASKS[0], "Cheetah-Run", "cheetah-run"), (TASKS[1], "Walker-Walk", "walker-walk")]:
+        assert re.search(rf"\| {label} \(legacy inertia\) \|.*\| {done[task]} of 20 \|", status)
+        if done[task] < 20:
+            assert f"{word} {done[task]} of 20" in " ".join(page.split())
