@@ -309,6 +309,25 @@ def versions():
             "cpu_capability": torch.backends.cpu.get_cpu_capability(), "cpu": cpu_model()}
 
 
+def resumed_config(before, now, t):
+    """config.json's provenance on --resume: `versions` and `torch_threads` stay the run's start's
+    (the checkpoint's config), and `resumed` gains this resume's step, versions and threads. Where
+    the commit, CPU or torch differ from the start's, a note says the run's numbers from step t on
+    are not the uninterrupted run's (the same commit and seed round otherwise on another CPU)."""
+    start = before.get("versions", now["versions"])
+    entry = {"step": t, "versions": now["versions"], "torch_threads": now["torch_threads"]}
+    changed = [f"{k} {start[k]!r} -> {now['versions'].get(k)!r}" for k in ("git_commit", "cpu", "cpu_capability", "torch")
+               if k in start and start[k] != now["versions"].get(k)]
+    if before.get("torch_threads", now["torch_threads"]) != now["torch_threads"]:
+        changed.append(f"torch threads {before['torch_threads']} -> {now['torch_threads']}")
+    if changed:
+        print(f"note: resumed at step {t} with another {'; '.join(changed)} than the run started with: from here "
+              "on its numbers need not be those of an uninterrupted run (config.json's 'resumed' records it)",
+              file=sys.stderr, flush=True)
+    return {"versions": start, "torch_threads": before.get("torch_threads", now["torch_threads"]),
+            "resumed": [*before.get("resumed", []), entry]}
+
+
 def cpu_model():
     """The CPU's model name (Linux /proc/cpuinfo; elsewhere platform.processor())."""
     try:
@@ -744,6 +763,8 @@ class Run:
         self.evaluator = Evaluator(args, type(agent), dims, state["rng"]["test_env"] if state is not None else None)
         self.config = {"algo": self.algo, "args": vars(args), "versions": versions(),
                        "torch_threads": torch.get_num_threads()}
+        if state is not None:
+            self.config.update(resumed_config(state["config"], self.config, t))
         with open(os.path.join(self.dir, "config.json"), "w") as f:
             json.dump(self.config, f, indent=2)
         # On resume TensorBoard drops the events at steps >= purge_step: those after the checkpoint.

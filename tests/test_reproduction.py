@@ -104,7 +104,8 @@ def test_every_kept_run_names_a_commit_of_this_history_and_no_path_of_its_machin
     for path in configs:
         c = json.loads(path.read_text())
         assert "logdir" not in c["args"], path
-        shas.setdefault(c["versions"]["git_commit"], path)
+        for versions in [c["versions"], *(r["versions"] for r in c.get("resumed", []))]:  # each resume's too
+            shas.setdefault(versions["git_commit"], path)
     if not (ROOT / ".git").exists():
         pytest.skip("not a git checkout")
     found = subprocess.run(["git", "cat-file", "--batch-check"], cwd=ROOT, capture_output=True, text=True,

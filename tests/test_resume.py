@@ -397,3 +397,39 @@ def test_resume_anywhere_in_the_schedule_equals_uninterrupted(tmp_path, monkeypa
     assert buffer.keys() == want_buffer.keys()
     for k, v in want_buffer.items():
         assert torch.equal(torch.as_tensor(buffer[k]), torch.as_tensor(v)), k
+
+
+def test_resume_keeps_where_the_run_started_and_records_each_resume(tmp_path, monkeypatch, capsys):
+    """config.json after two resumes: versions and torch_threads are the start's, `resumed` lists
+    each resume's step and versions in order; a resume on another commit and CPU says so in a note."""
+    import json
+    real = runlib.Run.checkpoint
+    args = ["--logdir", str(tmp_path), *SCHEDULE, "--checkpoint-every", "100"]
+
+    def die_at(step):
+        def checkpoint_then_die(self, t, *a, **k):
+            real(self, t, *a, **k)
+            if t == step:
+                raise Killed(t)
+        monkeypatch.setattr(runlib.Run, "checkpoint", checkpoint_then_die)
+    path = run_dir(tmp_path, "Pendulum-v1", "sac")
+    config = lambda: json.loads(open(os.path.join(path, "config.json")).read())  # noqa: E731
+    die_at(100)
+    with pytest.raises(Killed):
+        sac.main(args)
+    started = config()
+    die_at(300)
+    with pytest.raises(Killed):
+        sac.main([*args, "--resume"])  # the same machine and commit: no note
+    assert "note: resumed" not in capsys.readouterr().err
+    elsewhere = {**started["versions"], "git_commit": "0" * 40, "cpu": "Another CPU"}
+    monkeypatch.setattr(runlib, "versions", lambda: dict(elsewhere))
+    monkeypatch.setattr(runlib.Run, "checkpoint", real)
+    sac.main([*args, "--resume"])
+    err = capsys.readouterr().err
+    assert "note: resumed at step 300" in err and "git_commit" in err and "'Another CPU'" in err
+    final = config()
+    assert final["versions"] == started["versions"] and final["torch_threads"] == started["torch_threads"]
+    assert [r["step"] for r in final["resumed"]] == [100, 300]
+    assert final["resumed"][0]["versions"] == started["versions"] and final["resumed"][1]["versions"] == elsewhere
+    assert torch.load(os.path.join(path, "final_model.pt"), weights_only=False)["config"]["resumed"] == final["resumed"]
