@@ -3,6 +3,7 @@ between two steps, the authors' SARC - SAC over their budget, the same-computati
 runs-in count, against values computed by hand from synthetic runs."""
 import os
 import re
+import shutil
 import sys
 
 import numpy as np
@@ -59,19 +60,24 @@ def test_change_is_the_within_run_gain_difference_with_welch_and_holm(tmp_path, 
     for task, p in zip(TASKS, holm_by_hand(ps)):
         row = next(line for line in out.splitlines() if line.startswith(f"| {long_horizon.rundirs.env_label(task)}"))
         assert f"Holm {long_horizon.fmt_p(p)}" in row
-    assert "over the table's 2 tests" in out
+    assert "over the 2 tasks' tests" in out
 
 
-def test_change_gives_no_verdict_from_part_of_a_cell(tmp_path, capsys):
+def test_change_gives_no_verdict_from_part_of_a_cell_or_of_the_family(tmp_path, capsys):
     logdir, _ = study(tmp_path)
-    # one walker-walk run has not reached 500k: its task waits, cheetah-run's test is made over 1
+    # one walker-walk run has not reached 500k: its task waits, and so does cheetah-run's (Holm is over both)
     (logdir / "walker-walk-legacyinertia__sarc_autotune__s4" / "progress.csv").write_text(
         "epoch,step,test_return\n25,100000,1.0\n")
     long_horizon.main(["change", str(logdir)])
     out = capsys.readouterr().out
     assert "Walker-Walk (legacy inertia): 9 of 10 runs reach 500,000, no verdict yet." in out
-    assert not any(line.startswith("| Walker-Walk") for line in out.splitlines())
-    assert "over the table's 1 tests" in out and "| Cheetah-Run (legacy inertia) |" in out
+    assert "No task is tested until all 2 are in" in out
+    assert not any(line.startswith(("| Walker-Walk", "| Cheetah-Run")) for line in out.splitlines())
+    assert not re.search(r"Holm \d", out)  # no adjusted p printed
+    # a task with no run at all is waited for too
+    long_horizon.main(["change", str(logdir), "--envs", "cheetah-run-legacyinertia", "finger-spin"])
+    out = capsys.readouterr().out
+    assert "Finger-Spin: 0 of 10 runs reach 500,000" in out and "| Cheetah-Run" not in out
 
 
 def test_status_counts_runs_that_reach_the_last_step(tmp_path, capsys):
@@ -81,6 +87,23 @@ def test_status_counts_runs_that_reach_the_last_step(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| Cheetah-Run (legacy inertia) | 0 | 1 | 0 | 0 | 1 of 20 | no verdict yet |" in out
     assert "| Walker-Walk (legacy inertia) | 0 | 0 | 0 | 0 | 0 of 20 | no verdict yet |" in out
+
+
+def test_status_makes_the_tests_only_when_every_task_is_in(tmp_path, capsys):
+    for seed in range(5):
+        for exp in long_horizon.STUDY_ALGOS:
+            write_run(tmp_path, TASKS[0], exp, seed, [1.0, 2.0], steps=[100_000, 500_000])
+            write_run(tmp_path, TASKS[1], exp, seed, [1.0, 2.0], steps=[100_000, 500_000 if seed < 4 else 300_000])
+    long_horizon.main(["status", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert "| Cheetah-Run (legacy inertia) | 5 | 5 | 5 | 5 | 20 of 20 | all in; the tests wait for the other tasks' runs |" in out
+    assert "| Walker-Walk (legacy inertia) | 4 | 4 | 4 | 4 | 16 of 20 | no verdict yet |" in out
+    for exp in long_horizon.STUDY_ALGOS:
+        shutil.rmtree(tmp_path / f"{TASKS[1]}__{exp}__s4")
+        write_run(tmp_path, TASKS[1], exp, 4, [1.0, 2.0], steps=[100_000, 500_000])
+    long_horizon.main(["status", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert out.count("| 20 of 20 | all in: tests made |") == 2
 
 
 def reference(path, cells):

@@ -43,6 +43,7 @@ from table import Markdown, emit, fmt_num, fmt_p  # noqa: E402
 ALPHA = 0.05
 BUDGET = [100_000, 200_000, 500_000, 1_000_000, 2_000_000]
 STUDY_ALGOS = ["sac", "sarc", "sac_autotune", "sarc_autotune"]
+STUDY_TASKS = ["cheetah-run-legacyinertia", "walker-walk-legacyinertia"]
 
 
 def step_label(s):
@@ -207,13 +208,14 @@ def change(args):
     out = Markdown()
     a, b = args.pair
     groups = rundirs.group_runs(rundirs.load_runs(args.logdirs, args.envs, [a, b]))
-    tasks = rundirs.envs_of(groups)
+    tasks = args.envs  # the Holm family: no test is made until every one of its tasks is in
     tests, waiting = {}, {}
     for t in tasks:
         cells = [complete(groups, (t, e), args.to_step) for e in (a, b)]
         if min(len(c) for c in cells) < args.require:
             waiting[t] = sum(len(c) for c in cells)
-            continue
+    for t in tasks if not waiting else []:
+        cells = [complete(groups, (t, e), args.to_step) for e in (a, b)]
         gains = []
         for runs in cells:
             start, _ = rundirs.values_at(runs, "test_return", args.from_step)
@@ -225,9 +227,11 @@ def change(args):
     rows = [[rundirs.env_label(t), fmt_diff(d, holm.get(t)), f"{na} / {nb}"] for t, (d, na, nb) in tests.items()]
     notes = [f"{rundirs.env_label(t)}: {n} of {2 * args.require} runs reach {args.to_step:,}, no verdict yet."
              for t, n in waiting.items()]
+    if waiting:
+        notes.append(f"No task is tested until all {len(tasks)} are in (Holm is over the {len(tasks)}).")
     caption = (f"Change of {la} − {lb} in test return from {args.from_step:,} to {args.to_step:,} steps: per run "
                f"R({step_label(args.to_step)}) − R({step_label(args.from_step)}), {la}'s mean minus {lb}'s, 95% "
-               f"Welch interval, Holm-adjusted Welch p over the table's {len(holm)} tests; bold where Holm p < {ALPHA}")
+               f"Welch interval, Holm-adjusted Welch p over the {len(tasks)} tasks' tests; bold where Holm p < {ALPHA}")
     emit(out.table(caption, ["Task", "change of the difference", "n"], rows, notes), args.out)
 
 
@@ -273,11 +277,12 @@ def same(args):
 def status(args):
     present = [d for d in args.logdirs if os.path.isdir(d)]  # the study's folder comes with its first run
     groups = rundirs.group_runs(rundirs.load_runs(present, args.envs, STUDY_ALGOS)) if present else {}
-    rows = []
-    for t in args.envs:
-        n = [len(complete(groups, (t, e), args.step)) for e in STUDY_ALGOS]
-        rows.append([rundirs.env_label(t), *map(str, n), f"{sum(n)} of {args.seeds * len(STUDY_ALGOS)}",
-                     "all in: tests made" if sum(n) == args.seeds * len(STUDY_ALGOS) else "no verdict yet"])
+    counts = {t: [len(complete(groups, (t, e), args.step)) for e in STUDY_ALGOS] for t in args.envs}
+    full = args.seeds * len(STUDY_ALGOS)
+    every = all(sum(n) == full for n in counts.values())  # each test's family spans the tasks
+    rows = [[rundirs.env_label(t), *map(str, n), f"{sum(n)} of {full}",
+             "all in: tests made" if every else "all in; the tests wait for the other tasks' runs" if sum(n) == full
+             else "no verdict yet"] for t, n in counts.items()]
     emit(Markdown().table(f"Runs in at {args.step:,} steps, per cell", ["Task", *map(rundirs.exp_label, STUDY_ALGOS),
                                                                        "runs", "verdict"], rows), args.out)
 
@@ -296,7 +301,7 @@ def main(argv=None):
     q = sub.add_parser("change", help="the change of a difference between two steps, within runs")
     q.add_argument("logdirs", nargs="+", metavar="LOGDIR")
     q.add_argument("--pair", nargs=2, metavar=("A", "B"), default=["sarc_autotune", "sac_autotune"])
-    q.add_argument("--envs", nargs="+")
+    q.add_argument("--envs", nargs="+", default=STUDY_TASKS, help="the tasks of the Holm family")
     q.add_argument("--from-step", type=int, default=100_000)
     q.add_argument("--to-step", type=int, default=500_000)
     q.add_argument("--require", type=int, default=5, help="runs a cell needs at --to-step before its task is tested")
@@ -309,7 +314,7 @@ def main(argv=None):
     q.add_argument("--out")
     q = sub.add_parser("status", help="runs in per task")
     q.add_argument("logdirs", nargs="+", metavar="LOGDIR")
-    q.add_argument("--envs", nargs="+", default=["cheetah-run-legacyinertia", "walker-walk-legacyinertia"])
+    q.add_argument("--envs", nargs="+", default=STUDY_TASKS)
     q.add_argument("--seeds", type=int, default=5, help="runs a cell is made of")
     q.add_argument("--step", type=int, default=500_000)
     q.add_argument("--out")
