@@ -169,19 +169,20 @@ def test_same_counts_runs_without_an_earlier_run_but_does_not_list_them(tmp_path
 def test_the_pages_runs_in_count_is_results_count():
     """The README's row, the page's bullet and its status table say as many runs in as
     results/long_500k holds at 500k (each count read from the runs, not from the pages)."""
-    done = {t: 0 for t in TASKS}
+    done, fixed = {t: 0 for t in TASKS}, 0  # fixed: the α 0.2 runs, the board's
     folder = os.path.join(ROOT, "results", "long_500k")
     for name in os.listdir(folder):
-        task = name.split("__")[0]
+        task, exp, _ = name.split("__")
         with open(os.path.join(folder, name, "progress.csv")) as f:
             last = f.read().strip().splitlines()[-1]
         done[task] += last.split(",")[1] == "500000"
+        fixed += last.split(",")[1] == "500000" and exp in ("sac", "sarc")
     total = sum(done.values())
     readme = open(os.path.join(ROOT, "README.md")).read()
     page = open(os.path.join(ROOT, "docs", "long_horizon.md")).read()
     status = open(os.path.join(ROOT, "docs", "long_horizon", "status.md")).read()
     if total < 40:
-        assert f"| 500k | {total} of 40 |" in readme
+        assert f"| 500k | {total} of 40 |" in readme and f"| 500k | {fixed} of 20 |" in readme
     for task, label, word in [(TASKS[0], "Cheetah-Run", "cheetah-run"), (TASKS[1], "Walker-Walk", "walker-walk")]:
         assert re.search(rf"\| {label} \(legacy inertia\) \|.*\| {done[task]} of 20 \|", status)
         if done[task] < 20:
