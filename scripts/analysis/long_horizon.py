@@ -209,13 +209,10 @@ def change(args):
     a, b = args.pair
     groups = rundirs.group_runs(rundirs.load_runs(args.logdirs, args.envs, [a, b]))
     tasks = args.envs  # the Holm family: no test is made until every one of its tasks is in
-    tests, waiting = {}, {}
-    for t in tasks:
-        cells = [complete(groups, (t, e), args.to_step) for e in (a, b)]
-        if min(len(c) for c in cells) < args.require:
-            waiting[t] = sum(len(c) for c in cells)
-    for t in tasks if not waiting else []:
-        cells = [complete(groups, (t, e), args.to_step) for e in (a, b)]
+    cells_of = {t: [complete(groups, (t, e), args.to_step) for e in (a, b)] for t in tasks}
+    waiting = {t: sum(map(len, cells)) for t, cells in cells_of.items() if min(map(len, cells)) < args.require}
+    tests = {}
+    for t, cells in cells_of.items() if not waiting else ():
         gains = []
         for runs in cells:
             start, _ = rundirs.values_at(runs, "test_return", args.from_step)
