@@ -1,6 +1,7 @@
 """Tests of scripts/analysis/long_horizon.py (docs/long_horizon.md): the change of a difference
 between two steps, the authors' SARC - SAC over their budget, the same-computation check and the
 runs-in count, against values computed by hand from synthetic runs."""
+import json
 import os
 import re
 import shutil
@@ -80,6 +81,11 @@ def test_change_gives_no_verdict_from_part_of_a_cell_or_of_the_family(tmp_path, 
     assert "Finger-Spin: 0 of 10 runs reach 500,000" in out and "| Cheetah-Run" not in out
 
 
+def name_cpu(run_dir, cpu, capability):
+    """Give a synthetic run the config.json a script writes, naming the CPU it ran on."""
+    (run_dir / "config.json").write_text(json.dumps({"args": {}, "versions": {"cpu": cpu, "cpu_capability": capability}}))
+
+
 def test_status_counts_runs_that_reach_the_last_step(tmp_path, capsys):
     logdir, _ = study(tmp_path, upto=300_000)
     write_run(logdir, "cheetah-run-legacyinertia", "sarc", 0, [1.0, 2.0], steps=[100_000, 500_000])
@@ -87,6 +93,14 @@ def test_status_counts_runs_that_reach_the_last_step(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| Cheetah-Run (legacy inertia) | 0 | 1 | 0 | 0 | 1 of 20 | no verdict yet |" in out
     assert "| Walker-Walk (legacy inertia) | 0 | 0 | 0 | 0 | 0 of 20 | no verdict yet |" in out
+    assert "ran on (its config.json): not recorded: 1." in out  # the runs short of 500k are not counted
+    for seed, capability in ((1, "AVX2"), (2, "AVX512"), (3, "AVX2")):
+        name_cpu(write_run(logdir, "walker-walk-legacyinertia", "sac", seed, [1.0, 2.0], steps=[100_000, 500_000]),
+                 "AMD EPYC", capability)
+    long_horizon.main(["status", str(logdir)])
+    out = capsys.readouterr().out
+    assert "| Walker-Walk (legacy inertia) | 3 | 0 | 0 | 0 | 3 of 20 | no verdict yet |" in out
+    assert "ran on (its config.json): AMD EPYC, AVX2: 2; AMD EPYC, AVX512: 1; not recorded: 1." in out
 
 
 def test_status_makes_the_tests_only_when_every_task_is_in(tmp_path, capsys):
@@ -147,9 +161,11 @@ def test_same_finds_the_first_epoch_where_a_training_column_differs(tmp_path, ca
         write_run(d, "cheetah-run", "sac", 1, [1.0, 2.0, 3.0])
     csv = later / "cheetah-run__sac__s1" / "progress.csv"
     csv.write_text(csv.read_text().replace("3,12000,3.0,1.5,33.333333333333336,0.1", "3,12000,9.0,1.5,33.333333333333336,0.2"))
+    name_cpu(later / "cheetah-run__sac__s1", "AMD EPYC", "AVX2")
     long_horizon.main(["same", str(later), "--earlier", str(earlier)])
     out = capsys.readouterr().out
     assert "| cheetah-run__sac__s0 |" in out and "identical: 1 columns at 3 epochs" in out  # qf_loss; test columns left out
+    assert "| not recorded; not recorded | identical" in out and "| AMD EPYC, AVX2; not recorded | differs" in out
     assert "differs from step 12,000 on (qf_loss)" in out and "1 of the 2 runs compared are identical" in out
     assert "no run of their name" not in out
 

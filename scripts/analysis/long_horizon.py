@@ -23,10 +23,15 @@ same: each run's first --upto steps against the run of the same name in --earlie
 every training column of progress.csv (all but the test episodes' and the clock's) equal at every
 epoch both have. The test columns are left out: the test env's episode starts follow from how many
 test episodes came before, so evaluating every 20k steps instead of every 4k gives other starts.
+Beside each, the CPU both config.json files name: torch's kernels round by instruction set, so
+equality can hold only between runs on one kind of CPU.
 
-status: per task, how many of the study's runs reach the final step (no statistics).
+status: per task, how many of the study's runs reach the final step (no statistics), and the
+CPUs those runs ran on.
 """
 import argparse
+import collections
+import json
 import os
 import sys
 
@@ -200,6 +205,17 @@ def final_vs_paper(ref, out):
                      ["Task", "Algorithm", "last step", "curves' mean", "paper", "difference"], rows, [note])
 
 
+def cpu_of(path):
+    """The CPU a run's config.json names ("AMD EPYC, AVX512"), or "not recorded" (runs from before
+    versions.cpu, synthetic runs): bit-for-bit equality can hold only between runs on one kind."""
+    try:
+        with open(os.path.join(path, "config.json")) as f:
+            v = json.load(f).get("versions") or {}
+    except (OSError, ValueError, AttributeError):
+        return "not recorded"
+    return ", ".join(x for x in (v.get("cpu"), v.get("cpu_capability")) if x) or "not recorded"
+
+
 def complete(groups, key, step):
     return [r for r in groups.get(key, []) if np.any(r.steps == step)]
 
@@ -262,11 +278,11 @@ def same(args):
         n_same, n_compared = n_same + (first is None), n_compared + 1
         verdict = (f"identical: {len(cols)} columns at {len(steps)} epochs" if first is None else
                    f"differs from step {first[0]:,} on ({', '.join(first[1][:4])})")
-        rows.append([name, os.path.relpath(e.path), verdict])
+        rows.append([name, os.path.relpath(e.path), f"{cpu_of(r.path)}; {cpu_of(e.path)}", verdict])
     out = Markdown()
     emit(out.table(f"The first {args.upto:,} steps of each run against the run of the same name in "
                    f"{', '.join(args.earlier)}: every training column of progress.csv (all but the test episodes' "
-                   "and the clock's), epoch by epoch", ["Run", "compared with", "training columns"], rows,
+                   "and the clock's), epoch by epoch", ["Run", "compared with", "CPU: run; earlier", "training columns"], rows,
                    [f"{n_same} of the {n_compared} runs compared are identical."
                     + (f" {n_alone} have no run of their name there (not listed)." if n_alone else "")]), args.out)
 
@@ -274,14 +290,18 @@ def same(args):
 def status(args):
     present = [d for d in args.logdirs if os.path.isdir(d)]  # the study's folder comes with its first run
     groups = rundirs.group_runs(rundirs.load_runs(present, args.envs, STUDY_ALGOS)) if present else {}
-    counts = {t: [len(complete(groups, (t, e), args.step)) for e in STUDY_ALGOS] for t in args.envs}
+    done = {t: [complete(groups, (t, e), args.step) for e in STUDY_ALGOS] for t in args.envs}
+    counts = {t: [len(rs) for rs in cells] for t, cells in done.items()}
+    cpus = collections.Counter(cpu_of(r.path) for cells in done.values() for rs in cells for r in rs)
     full = args.seeds * len(STUDY_ALGOS)
     every = all(sum(n) == full for n in counts.values())  # each test's family spans the tasks
     rows = [[rundirs.env_label(t), *map(str, n), f"{sum(n)} of {full}",
              "all in: tests made" if every else "all in; the tests wait for the other tasks' runs" if sum(n) == full
              else "no verdict yet"] for t, n in counts.items()]
     emit(Markdown().table(f"Runs in at {args.step:,} steps, per cell", ["Task", *map(rundirs.exp_label, STUDY_ALGOS),
-                                                                       "runs", "verdict"], rows), args.out)
+                                                                       "runs", "verdict"], rows,
+                          [f"The CPU each run in ran on (its config.json): "
+                           + "; ".join(f"{c}: {n}" for c, n in sorted(cpus.items())) + "."] if cpus else ()), args.out)
 
 
 def main(argv=None):
