@@ -222,8 +222,10 @@ python scripts/analysis/long_horizon.py status $LR --out $LH/status.md
 if [[ -d $LR ]]; then
   python scripts/plot.py $LR --reference $REF --max-step 500000 --cols 2 --one-panel --out $LH/curves.png
   python scripts/analysis/long_horizon.py same $LR --earlier $T results/autotune6 --out $LH/same.md
-  # the 100k studies' own commits, rerun here for 12k steps (results/long_500k_code)
-  python scripts/analysis/long_horizon.py same $LR --earlier results/long_500k_code --upto 12000 --out $LH/same_code.md
+  # the 100k studies' own commits, rerun for 12k steps on each 500k run's CPU (AVX-512, AVX2)
+  python scripts/analysis/long_horizon.py same $LR --earlier results/long_500k_code results/long_500k_code_avx2 --upto 12000 --out $LH/same_code.md
+  # and on the AVX2 one for 8k steps against every cheetah-run 100k run: which did it run alike?
+  python scripts/analysis/long_horizon.py same results/long_500k_cpu_check results/long_500k_code_avx2 --earlier $T results/autotune6 --upto 12000 --out $LH/same_cpu.md
 fi
 # docs/algorithms.md: the four scripts' returns at 100k beside the authors', and Fig. 1's layout
 mkdir -p docs/algorithms

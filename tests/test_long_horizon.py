@@ -166,6 +166,7 @@ def test_same_finds_the_first_epoch_where_a_training_column_differs(tmp_path, ca
     out = capsys.readouterr().out
     assert "| cheetah-run__sac__s0 |" in out and "identical: 1 columns at 3 epochs" in out  # qf_loss; test columns left out
     assert "| not recorded; not recorded | identical" in out and "| AMD EPYC, AVX2; not recorded | differs" in out
+    assert "By the run's CPU: AMD EPYC, AVX2, 0 of 1; not recorded, 1 of 1." in out
     assert "differs from step 12,000 on (qf_loss)" in out and "1 of the 2 runs compared are identical" in out
     assert "no run of their name" not in out
 
@@ -179,7 +180,7 @@ def test_same_counts_runs_without_an_earlier_run_but_does_not_list_them(tmp_path
     out = capsys.readouterr().out
     assert "| cheetah-run__sac__s0 |" in out and "identical: 1 columns at 2 epochs" in out
     assert "__s1" not in out and "__s2" not in out
-    assert "1 of the 1 runs compared are identical. 2 have no run of their name there" in out
+    assert "1 of the 1 runs compared are identical. By the run's CPU: not recorded, 1 of 1. 2 have no run of their name there" in out
 
 
 def test_the_pages_runs_in_count_is_results_count():

@@ -260,6 +260,7 @@ def same(args):
     mine = rundirs.load_runs(args.logdirs, args.envs, None)
     earlier = {(r.env, r.exp, r.seed): r for r in rundirs.load_runs(args.earlier, args.envs, None)}
     rows, n_same, n_compared, n_alone = [], 0, 0, 0
+    by_cpu = collections.defaultdict(lambda: [0, 0])  # the run's CPU: [identical, compared]
     for r in sorted(mine, key=lambda r: (rundirs.env_key(r.env), rundirs.exp_key(r.exp), r.seed)):
         e = earlier.get((r.env, r.exp, r.seed))
         name = f"{r.env}__{r.exp}__s{r.seed}"
@@ -276,6 +277,8 @@ def same(args):
                 first = (int(s), bad)
                 break
         n_same, n_compared = n_same + (first is None), n_compared + 1
+        by_cpu[cpu_of(r.path)][0] += first is None
+        by_cpu[cpu_of(r.path)][1] += 1
         verdict = (f"identical: {len(cols)} columns at {len(steps)} epochs" if first is None else
                    f"differs from step {first[0]:,} on ({', '.join(first[1][:4])})")
         rows.append([name, os.path.relpath(e.path), f"{cpu_of(r.path)}; {cpu_of(e.path)}", verdict])
@@ -284,6 +287,8 @@ def same(args):
                    f"{', '.join(args.earlier)}: every training column of progress.csv (all but the test episodes' "
                    "and the clock's), epoch by epoch", ["Run", "compared with", "CPU: run; earlier", "training columns"], rows,
                    [f"{n_same} of the {n_compared} runs compared are identical."
+                    + (" By the run's CPU: " + "; ".join(f"{c}, {k} of {n}" for c, (k, n) in sorted(by_cpu.items())) + "."
+                       if by_cpu else "")
                     + (f" {n_alone} have no run of their name there (not listed)." if n_alone else "")]), args.out)
 
 
