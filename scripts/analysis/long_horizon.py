@@ -277,11 +277,12 @@ def same(args):
                 first = (int(s), bad)
                 break
         n_same, n_compared = n_same + (first is None), n_compared + 1
-        by_cpu[cpu_of(r.path)][0] += first is None
-        by_cpu[cpu_of(r.path)][1] += 1
+        cpu = cpu_of(r.path)
+        by_cpu[cpu][0] += first is None
+        by_cpu[cpu][1] += 1
         verdict = (f"identical: {len(cols)} columns at {len(steps)} epochs" if first is None else
                    f"differs from step {first[0]:,} on ({', '.join(first[1][:4])})")
-        rows.append([name, os.path.relpath(e.path), f"{cpu_of(r.path)}; {cpu_of(e.path)}", verdict])
+        rows.append([name, os.path.relpath(e.path), f"{cpu}; {cpu_of(e.path)}", verdict])
     out = Markdown()
     emit(out.table(f"The first {args.upto:,} steps of each run against the run of the same name in "
                    f"{', '.join(args.earlier)}: every training column of progress.csv (all but the test episodes' "
