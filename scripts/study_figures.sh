@@ -227,6 +227,12 @@ if [[ -d $LR ]]; then
   # and on the AVX2 one for 8k steps against every cheetah-run 100k run: which did it run alike?
   python scripts/analysis/long_horizon.py same results/long_500k_cpu_check results/long_500k_code_avx2 --earlier $T results/autotune6 --upto 12000 --out $LH/same_cpu.md
 fi
+# the page's three stated tests, made once and only once all 40 runs are in (status --check exits 3 before)
+if python scripts/analysis/long_horizon.py status $LR --check > /dev/null; then
+  python scripts/board.py $LR --reference $REF --algos sac sarc --step 200000 500000 --out $LH/board.md
+  python scripts/table.py $LR --compare sarc sac --compare sarc_autotune sac_autotune --step 500000 --stats --bootstrap 2000 --out $LH/sarc_sac.md
+  python scripts/analysis/long_horizon.py change $LR --pair sarc_autotune sac_autotune --from-step 100000 --to-step 500000 --out $LH/change.md
+fi
 # docs/algorithms.md: the four scripts' returns at 100k beside the authors', and Fig. 1's layout
 mkdir -p docs/algorithms
 python scripts/table.py $T $FL --algos sarc sac td3 ddpg --step 100000 --reference $REF --beside --out docs/algorithms/returns_100k.md

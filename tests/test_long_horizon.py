@@ -112,12 +112,16 @@ def test_status_makes_the_tests_only_when_every_task_is_in(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| Cheetah-Run (legacy inertia) | 5 | 5 | 5 | 5 | 20 of 20 | all in; the tests wait for the other tasks' runs |" in out
     assert "| Walker-Walk (legacy inertia) | 4 | 4 | 4 | 4 | 16 of 20 | no verdict yet |" in out
+    with pytest.raises(SystemExit) as stop:  # study_figures.sh makes no test yet
+        long_horizon.main(["status", str(tmp_path), "--check"])
+    assert stop.value.code == 3
     for exp in long_horizon.STUDY_ALGOS:
         shutil.rmtree(tmp_path / f"{TASKS[1]}__{exp}__s4")
         write_run(tmp_path, TASKS[1], exp, 4, [1.0, 2.0], steps=[100_000, 500_000])
     long_horizon.main(["status", str(tmp_path)])
     out = capsys.readouterr().out
     assert out.count("| 20 of 20 | all in: tests made |") == 2
+    long_horizon.main(["status", str(tmp_path), "--check"])  # returns: the tests are made
 
 
 def reference(path, cells):
@@ -204,3 +208,44 @@ def test_the_pages_runs_in_count_is_results_count():
         assert re.search(rf"\| {label} \(legacy inertia\) \|.*\| {done[task]} of 20 \|", status)
         if done[task] < 20:
             assert f"{word} {done[task]} of 20" in " ".join(page.split())
+
+
+def test_study_figures_makes_the_stated_tests_only_once_all_40_runs_are_in(tmp_path):
+    """scripts/study_figures.sh's block of the page's three tests, run as written on a synthetic
+    study: with one run short of 500k it writes none of their tables; with all 40 in, it writes each,
+    the board with its 8 cells and the change table with its 2 tasks."""
+    import subprocess
+    script = open(os.path.join(ROOT, "scripts", "study_figures.sh")).read()
+    block = re.search(r"^if python scripts/analysis/long_horizon.py status \$LR --check.*?^fi$", script, re.M | re.S).group(0)
+    rng = np.random.default_rng(1)
+    for task in TASKS:
+        for exp in long_horizon.STUDY_ALGOS:
+            for seed in range(5):
+                rets = 100 + np.cumsum(rng.uniform(0, 100, 3))
+                write_run(tmp_path / "long", task, exp, seed, list(rets), steps=[100_000, 200_000, 500_000])
+    short = tmp_path / "long" / f"{TASKS[1]}__sarc__s4" / "progress.csv"
+    full = short.read_text()
+    short.write_text(full.replace(",500000,", ",400000,"))
+    env = dict(os.environ, LR=str(tmp_path / "long"), LH=str(tmp_path / "lh"),
+               REF=os.path.join(ROOT, "results", "reference", "authors_curves.csv"),
+               PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"])
+    os.mkdir(tmp_path / "lh")
+
+    def run():
+        # the block names python; the interpreter running the tests stands in for it
+        return subprocess.run(["bash", "-euc", block.replace("python ", f"{sys.executable} ")], cwd=ROOT, env=env,
+                              capture_output=True, text=True)
+    done = run()
+    assert done.returncode == 0, done.stderr
+    assert os.listdir(tmp_path / "lh") == []
+    short.write_text(full)
+    done = run()
+    assert done.returncode == 0, done.stderr
+    assert sorted(os.listdir(tmp_path / "lh")) == ["board.md", "change.md", "sarc_sac.md"]
+    board = (tmp_path / "lh" / "board.md").read_text()
+    assert len(re.findall(r"^\| (Cheetah-Run|Walker-Walk) \(legacy inertia\) \| (SAC|SARC) \|", board, re.M)) == 4
+    assert "(Holm-adjusted p < 0.05 over the 8 tests made; 0 cells without a test" in board  # 200k and 500k a row
+    change = (tmp_path / "lh" / "change.md").read_text()
+    assert len(re.findall(r"^\| (Cheetah-Run|Walker-Walk) \(legacy inertia\) \|", change, re.M)) == 2, change
+    assert "no verdict yet" not in change
+    assert "SARC autotune" in (tmp_path / "lh" / "sarc_sac.md").read_text()

@@ -850,7 +850,7 @@ def test_plot_overlays_the_reference_dashed_over_our_steps(synthetic, tmp_path, 
 
 @pytest.mark.parametrize("page, folder, n_commands", [("results.md", "results", 31), ("reproduction.md", "reproduction", 18),
                                                      ("autotune6.md", "autotune6", 6), ("pybullet.md", "pybullet", 16),
-                                                     ("claims.md", "claims", 7), ("long_horizon.md", "long_horizon", 6),
+                                                     ("claims.md", "claims", 7), ("long_horizon.md", "long_horizon", 9),
                                                      ("methods.md", "methods", 1), ("algorithms.md", "algorithms", 2)])
 def test_results_page_shows_the_commands_that_make_its_figures_and_tables(page, folder, n_commands):
     """Each page (docs/results.md, docs/reproduction.md, docs/autotune6.md, docs/pybullet.md,

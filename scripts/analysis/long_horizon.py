@@ -308,6 +308,8 @@ def status(args):
                                                                        "runs", "verdict"], rows,
                           [f"The CPU each run in ran on (its config.json): "
                            + "; ".join(f"{c}: {n}" for c, n in sorted(cpus.items())) + "."] if cpus else ()), args.out)
+    if args.check and not every:  # for scripts/study_figures.sh: make the tests only once every cell is in
+        sys.exit(3)
 
 
 def main(argv=None):
@@ -340,6 +342,7 @@ def main(argv=None):
     q.add_argument("--envs", nargs="+", default=STUDY_TASKS)
     q.add_argument("--seeds", type=int, default=5, help="runs a cell is made of")
     q.add_argument("--step", type=int, default=500_000)
+    q.add_argument("--check", action="store_true", help="exit with status 3 unless every cell is in")
     q.add_argument("--out")
     args = p.parse_args(argv)
     try:
