@@ -81,9 +81,12 @@ def test_change_gives_no_verdict_from_part_of_a_cell_or_of_the_family(tmp_path, 
     assert "Finger-Spin: 0 of 10 runs reach 500,000" in out and "| Cheetah-Run" not in out
 
 
-def name_cpu(run_dir, cpu, capability):
-    """Give a synthetic run the config.json a script writes, naming the CPU it ran on."""
-    (run_dir / "config.json").write_text(json.dumps({"args": {}, "versions": {"cpu": cpu, "cpu_capability": capability}}))
+def name_cpu(run_dir, cpu, capability, commit=None):
+    """Give a synthetic run the config.json a script writes, naming the CPU it ran on (and its commit)."""
+    versions = {"cpu": cpu, "cpu_capability": capability}
+    if commit:
+        versions["git_commit"] = commit
+    (run_dir / "config.json").write_text(json.dumps({"args": {}, "versions": versions}))
 
 
 def test_status_counts_runs_that_reach_the_last_step(tmp_path, capsys):
@@ -166,11 +169,13 @@ def test_same_finds_the_first_epoch_where_a_training_column_differs(tmp_path, ca
     csv = later / "cheetah-run__sac__s1" / "progress.csv"
     csv.write_text(csv.read_text().replace("3,12000,3.0,1.5,33.333333333333336,0.1", "3,12000,9.0,1.5,33.333333333333336,0.2"))
     name_cpu(later / "cheetah-run__sac__s1", "AMD EPYC", "AVX2")
+    (earlier / "cheetah-run__sac__s1" / "config.json").write_text(json.dumps({"versions": {"git_commit": "0123456789abcdef"}}))
     long_horizon.main(["same", str(later), "--earlier", str(earlier)])
     out = capsys.readouterr().out
     assert "| cheetah-run__sac__s0 |" in out and "identical: 1 columns at 3 epochs" in out  # qf_loss; test columns left out
     assert "| not recorded; not recorded | identical" in out and "| AMD EPYC, AVX2; not recorded | differs" in out
     assert "By the run's CPU: AMD EPYC, AVX2, 0 of 1; not recorded, 1 of 1." in out
+    assert "By the earlier run's commit: 0123456, 0 of 1; not recorded, 1 of 1." in out
     assert "differs from step 12,000 on (qf_loss)" in out and "1 of the 2 runs compared are identical" in out
     assert "no run of their name" not in out
 
@@ -184,7 +189,8 @@ def test_same_counts_runs_without_an_earlier_run_but_does_not_list_them(tmp_path
     out = capsys.readouterr().out
     assert "| cheetah-run__sac__s0 |" in out and "identical: 1 columns at 2 epochs" in out
     assert "__s1" not in out and "__s2" not in out
-    assert "1 of the 1 runs compared are identical. By the run's CPU: not recorded, 1 of 1. 2 have no run of their name there" in out
+    assert ("1 of the 1 runs compared are identical. By the run's CPU: not recorded, 1 of 1. By the earlier run's commit: "
+            "not recorded, 1 of 1. 2 have no run of their name there") in out
 
 
 def test_the_pages_runs_in_count_is_results_count():

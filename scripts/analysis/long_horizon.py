@@ -205,14 +205,19 @@ def final_vs_paper(ref, out):
                      ["Task", "Algorithm", "last step", "curves' mean", "paper", "difference"], rows, [note])
 
 
-def cpu_of(path):
-    """The CPU a run's config.json names ("AMD EPYC, AVX512"), or "not recorded" (runs from before
-    versions.cpu, synthetic runs): bit-for-bit equality can hold only between runs on one kind."""
+def versions_of(path):
+    """The versions a run's config.json names ({} where it has none: synthetic runs)."""
     try:
         with open(os.path.join(path, "config.json")) as f:
-            v = json.load(f).get("versions") or {}
+            return json.load(f).get("versions") or {}
     except (OSError, ValueError, AttributeError):
-        return "not recorded"
+        return {}
+
+
+def cpu_of(path, versions=None):
+    """The CPU a run's config.json names ("AMD EPYC, AVX512"), or "not recorded" (runs from before
+    versions.cpu, synthetic runs): bit-for-bit equality can hold only between runs on one kind."""
+    v = versions_of(path) if versions is None else versions
     return ", ".join(x for x in (v.get("cpu"), v.get("cpu_capability")) if x) or "not recorded"
 
 
@@ -261,6 +266,7 @@ def same(args):
     earlier = {(r.env, r.exp, r.seed): r for r in rundirs.load_runs(args.earlier, args.envs, None)}
     rows, n_same, n_compared, n_alone = [], 0, 0, 0
     by_cpu = collections.defaultdict(lambda: [0, 0])  # the run's CPU: [identical, compared]
+    by_commit = collections.defaultdict(lambda: [0, 0])  # the earlier run's commit: a hint of where it ran
     for r in sorted(mine, key=lambda r: (rundirs.env_key(r.env), rundirs.exp_key(r.exp), r.seed)):
         e = earlier.get((r.env, r.exp, r.seed))
         name = f"{r.env}__{r.exp}__s{r.seed}"
@@ -277,12 +283,14 @@ def same(args):
                 first = (int(s), bad)
                 break
         n_same, n_compared = n_same + (first is None), n_compared + 1
-        cpu = cpu_of(r.path)
-        by_cpu[cpu][0] += first is None
-        by_cpu[cpu][1] += 1
+        cpu, earlier_v = cpu_of(r.path), versions_of(e.path)
+        commit = earlier_v.get("git_commit", "")[:7] or "not recorded"
+        for counts, key in ((by_cpu, cpu), (by_commit, commit)):
+            counts[key][0] += first is None
+            counts[key][1] += 1
         verdict = (f"identical: {len(cols)} columns at {len(steps)} epochs" if first is None else
                    f"differs from step {first[0]:,} on ({', '.join(first[1][:4])})")
-        rows.append([name, os.path.relpath(e.path), f"{cpu}; {cpu_of(e.path)}", verdict])
+        rows.append([name, os.path.relpath(e.path), f"{cpu}; {cpu_of(e.path, earlier_v)}", verdict])
     out = Markdown()
     emit(out.table(f"The first {args.upto:,} steps of each run against the run of the same name in "
                    f"{', '.join(args.earlier)}: every training column of progress.csv (all but the test episodes' "
@@ -290,6 +298,8 @@ def same(args):
                    [f"{n_same} of the {n_compared} runs compared are identical."
                     + (" By the run's CPU: " + "; ".join(f"{c}, {k} of {n}" for c, (k, n) in sorted(by_cpu.items())) + "."
                        if by_cpu else "")
+                    + (" By the earlier run's commit: " + "; ".join(f"{c}, {k} of {n}" for c, (k, n) in sorted(by_commit.items()))
+                       + "." if by_commit else "")
                     + (f" {n_alone} have no run of their name there (not listed)." if n_alone else "")]), args.out)
 
 
