@@ -224,7 +224,7 @@ if [[ -d $LR ]]; then
   python scripts/analysis/long_horizon.py same $LR --earlier $T results/autotune6 --out $LH/same.md
   # the 100k studies' own commits, rerun for 12k steps on each 500k run's CPU (AVX-512, AVX2)
   python scripts/analysis/long_horizon.py same $LR --earlier results/long_500k_code results/long_500k_code_avx2 --upto 12000 --out $LH/same_code.md
-  # and on the AVX2 one for 8k steps against every cheetah-run 100k run: which did it run alike?
+  # and on the AVX2 one (8k steps on cheetah-run, 4k on walker-walk) against every 100k run: which did it run alike?
   python scripts/analysis/long_horizon.py same results/long_500k_cpu_check results/long_500k_code_avx2 --earlier $T results/autotune6 --upto 12000 --out $LH/same_cpu.md
 fi
 # the page's three stated tests, made once and only once all 40 runs are in (status --check exits 3 before)

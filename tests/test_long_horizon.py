@@ -5,6 +5,7 @@ import json
 import os
 import re
 import shutil
+import subprocess
 import sys
 
 import numpy as np
@@ -81,12 +82,9 @@ def test_change_gives_no_verdict_from_part_of_a_cell_or_of_the_family(tmp_path, 
     assert "Finger-Spin: 0 of 10 runs reach 500,000" in out and "| Cheetah-Run" not in out
 
 
-def name_cpu(run_dir, cpu, capability, commit=None):
-    """Give a synthetic run the config.json a script writes, naming the CPU it ran on (and its commit)."""
-    versions = {"cpu": cpu, "cpu_capability": capability}
-    if commit:
-        versions["git_commit"] = commit
-    (run_dir / "config.json").write_text(json.dumps({"args": {}, "versions": versions}))
+def name_cpu(run_dir, cpu, capability):
+    """Give a synthetic run the config.json a script writes, naming the CPU it ran on."""
+    (run_dir / "config.json").write_text(json.dumps({"args": {}, "versions": {"cpu": cpu, "cpu_capability": capability}}))
 
 
 def test_status_counts_runs_that_reach_the_last_step(tmp_path, capsys):
@@ -220,7 +218,6 @@ def test_study_figures_makes_the_stated_tests_only_once_all_40_runs_are_in(tmp_p
     """scripts/study_figures.sh's block of the page's three tests, run as written on a synthetic
     study: with one run short of 500k it writes none of their tables; with all 40 in, it writes each,
     the board with its 8 cells and the change table with its 2 tasks."""
-    import subprocess
     script = open(os.path.join(ROOT, "scripts", "study_figures.sh")).read()
     block = re.search(r"^if python scripts/analysis/long_horizon.py status \$LR --check.*?^fi$", script, re.M | re.S).group(0)
     rng = np.random.default_rng(1)
@@ -233,14 +230,13 @@ def test_study_figures_makes_the_stated_tests_only_once_all_40_runs_are_in(tmp_p
     full = short.read_text()
     short.write_text(full.replace(",500000,", ",400000,"))
     env = dict(os.environ, LR=str(tmp_path / "long"), LH=str(tmp_path / "lh"),
-               REF=os.path.join(ROOT, "results", "reference", "authors_curves.csv"),
-               PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"])
+               REF=os.path.join(ROOT, "results", "reference", "authors_curves.csv"))
     os.mkdir(tmp_path / "lh")
 
     def run():
         # the block names python; the interpreter running the tests stands in for it
         return subprocess.run(["bash", "-euc", block.replace("python ", f"{sys.executable} ")], cwd=ROOT, env=env,
-                              capture_output=True, text=True)
+                              capture_output=True, text=True, timeout=300)
     done = run()
     assert done.returncode == 0, done.stderr
     assert os.listdir(tmp_path / "lh") == []
