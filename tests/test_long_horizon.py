@@ -170,7 +170,7 @@ def test_same_finds_the_first_epoch_where_a_training_column_differs(tmp_path, ca
     (earlier / "cheetah-run__sac__s1" / "config.json").write_text(json.dumps({"versions": {"git_commit": "0123456789abcdef"}}))
     long_horizon.main(["same", str(later), "--earlier", str(earlier)])
     out = capsys.readouterr().out
-    assert "| cheetah-run__sac__s0 |" in out and "identical: 1 columns at 3 epochs" in out  # qf_loss; test columns left out
+    assert "| cheetah-run__sac__s0 |" in out and "identical: 1 column at 3 epochs" in out  # qf_loss; test columns left out
     assert "| not recorded; not recorded | identical" in out and "| AMD EPYC, AVX2; not recorded | differs" in out
     assert "By the run's CPU: AMD EPYC, AVX2, 0 of 1; not recorded, 1 of 1." in out
     assert "By the earlier run's commit: 0123456, 0 of 1; not recorded, 1 of 1." in out
@@ -185,10 +185,12 @@ def test_same_counts_runs_without_an_earlier_run_but_does_not_list_them(tmp_path
         write_run(later, "cheetah-run", "sac", seed, [1.0, 2.0, 3.0])  # longer than the earlier run: 2 epochs compared
     long_horizon.main(["same", str(later), "--earlier", str(earlier)])
     out = capsys.readouterr().out
-    assert "| cheetah-run__sac__s0 |" in out and "identical: 1 columns at 2 epochs" in out
+    assert "| cheetah-run__sac__s0 |" in out and "identical: 1 column at 2 epochs" in out
     assert "__s1" not in out and "__s2" not in out
     assert ("1 of the 1 runs compared are identical. By the run's CPU: not recorded, 1 of 1. By the earlier run's commit: "
             "not recorded, 1 of 1. 2 have no run of their name there") in out
+    long_horizon.main(["same", str(later), "--earlier", str(earlier), "--upto", "4000"])
+    assert "identical: 1 column at 1 epoch |" in capsys.readouterr().out
 
 
 def test_the_pages_runs_in_count_is_results_count():

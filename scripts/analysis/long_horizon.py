@@ -288,7 +288,7 @@ def same(args):
         for counts, key in ((by_cpu, cpu), (by_commit, commit)):
             counts[key][0] += first is None
             counts[key][1] += 1
-        verdict = (f"identical: {len(cols)} columns at {len(steps)} epochs" if first is None else
+        verdict = (f"identical: {len(cols)} column{'s' * (len(cols) != 1)} at {len(steps)} epoch{'s' * (len(steps) != 1)}" if first is None else
                    f"differs from step {first[0]:,} on ({', '.join(first[1][:4])})")
         rows.append([name, os.path.relpath(e.path), f"{cpu}; {cpu_of(e.path, earlier_v)}", verdict])
     out = Markdown()
