@@ -8,7 +8,8 @@ instruction set they dispatch to, and a test episode of walker-stand amplifies t
 golden file is kept per kind (`ALGO.CAPABILITY.csv`, CAPABILITY as torch.backends.cpu reports it,
 e.g. AVX2), and `ALGO.csv` (recorded 2026-12-15, on a machine other than the AVX2 AMD EPYC one) is
 used where no file for this CPU's kind exists. A CPU with AVX2 or AVX-512 runs the scripts on AVX2
-kernels and on MKL's COMPATIBLE branch (AS_AVX2), so the AVX2 files serve all of them, Intel or AMD.
+kernels and on MKL's COMPATIBLE branch (AS_AVX2), so the AVX2 files are meant for all of them, Intel
+or AMD (checked on AMD EPYCs only).
 The AVX2 files were re-recorded 2026-12-25 with MKL_CBWR added (on an AVX-512 AMD EPYC, by code that
 reproduced the earlier AVX2 files, recorded on MKL's default branch, exactly on that machine).
 
@@ -42,10 +43,10 @@ REACH_FLAGS = {"sac": ["--autotune"], "sarc": ["--kappa", "1", "--prev-update-ev
 
 
 # Columns added to progress.csv after the first golden files (ALGO.csv) were recorded (statistics
-# only: they change no other number, which is what the comparison below checks).
-ADDED_SINCE = {"sac": {"log_pi"}, "sarc": {"log_pi"}, "td3": set(), "ddpg": set()}
-# ... and after them: the episode lengths and training returns.
-ADDED_SINCE_ALL = {"test_ep_len", "ep_return", "ep_len"}
+# only: they change no other number, which is what the comparison below checks); the later files
+# hold every column.
+_LENGTHS = {"test_ep_len", "ep_return", "ep_len"}
+ADDED_SINCE = {"sac": {"log_pi"} | _LENGTHS, "sarc": {"log_pi"} | _LENGTHS, "td3": _LENGTHS, "ddpg": _LENGTHS}
 
 
 def progress_without_clock(path, fields=None):
@@ -65,7 +66,7 @@ def progress_without_clock(path, fields=None):
 # an AVX-512 AMD EPYC then wrote exactly the AVX2 files of an AVX2-only AMD EPYC, where its own
 # kernels give other last bits from the first epoch on. MKL also picks its code by CPU vendor (its
 # AVX2 branch is Intel's alone); its matrix products (the networks' Linear layers) decide the last
-# bits, so MKL_CBWR pins the branch Intel documents as giving the same results on Intel and AMD.
+# bits, so MKL_CBWR pins its SSE2 branch, the one Intel does not limit to its own CPUs.
 AS_AVX2 = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_ENABLE_INSTRUCTIONS": "AVX2", "ONEDNN_MAX_CPU_ISA": "AVX2",
            "MKL_CBWR": "COMPATIBLE,STRICT"}
 
@@ -106,7 +107,7 @@ def test_script_reproduces_its_golden_progress(algo, case, tmp_path, monkeypatch
     golden_fields = expected.splitlines()[0].split(",")
     got, have = progress_without_clock(path, golden_fields)
     first = os.path.basename(golden) == f"{algo}.csv"  # the columns added since apply to it alone
-    added = ADDED_SINCE[algo] | ADDED_SINCE_ALL if first else set()
+    added = ADDED_SINCE[algo] if first else set()
     assert set(have) - set(golden_fields) == added
     assert got.count("\n") == 4  # header and 3 epochs
     assert got == expected, f"{algo}.py no longer reproduces {golden}:\n--- golden\n{expected}--- now\n{got}"
