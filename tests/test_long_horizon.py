@@ -214,6 +214,14 @@ def test_the_pages_runs_in_count_is_results_count():
         assert re.search(rf"\| {label} \(legacy inertia\) \|.*\| {done[task]} of 20 \|", status)
         if done[task] < 20:
             assert f"{word} {done[task]} of 20" in " ".join(page.split())
+    if total == 40:
+        # all in: the page shows the three stated tests' tables and the README rows a verdict
+        for table in ("board", "sarc_sac", "change"):
+            assert f"<!-- table: docs/long_horizon/{table}.md -->" in page
+        rows = [line for line in readme.splitlines() if line.startswith(("| 500k board |", "| 500k |"))]
+        assert len(rows) == 2 and not any("no verdict yet" in row for row in rows)
+        answers = [[c.strip() for c in row.strip("|").split("|")][-2] for row in rows]
+        assert all(len(answer.split()) <= 15 for answer in answers), answers  # the issue's limit
 
 
 def test_study_figures_makes_the_stated_tests_only_once_all_40_runs_are_in(tmp_path):
